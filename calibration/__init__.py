@@ -1,0 +1,1 @@
+"""Stereo and hand-eye calibration (``edgeparts.calibration``); built in the perception issue."""

@@ -1,0 +1,1 @@
+"""edgeparts: learn predictive object parts from grasp exploration and transfer grasps."""

@@ -1,0 +1,1 @@
+"""Pipelines and the ``edgeparts`` command line (``edgeparts.pipelines``)."""

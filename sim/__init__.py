@@ -1,0 +1,1 @@
+"""PyBullet objects, hand and grasp quality (``edgeparts.sim``); built in the simulation issue."""
