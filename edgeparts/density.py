@@ -55,6 +55,10 @@ class _KernelDensity:
     _dim: int  # 3 for directions, 4 for quaternions
     _orientation_name: str
     space: str
+    positions_: np.ndarray
+    weights_: np.ndarray
+    n_kernels_: int
+    total_weight_: float
 
     def __init__(
         self,
@@ -278,6 +282,7 @@ class OrientedPointDensity(_KernelDensity):
     _dim = 3
     _orientation_name = "directions"
     space = "r3xs2"
+    directions_: np.ndarray
 
     def __init__(
         self,
@@ -402,6 +407,7 @@ class PoseDensity(_KernelDensity):
     _dim = 4
     _orientation_name = "quaternions"
     space = "se3"
+    quaternions_: np.ndarray
 
     def fit(self, positions: Any, quaternions: Any, weights: Any = None) -> Self:
         """Place one kernel on each pose.

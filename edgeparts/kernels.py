@@ -60,7 +60,7 @@ class KernelFamily(enum.StrEnum):
     def parse(cls, value: object) -> KernelFamily:
         """Return the family named by ``value`` (an instance or its string value)."""
         try:
-            return cls(value)
+            return cls(str(value))
         except ValueError:
             valid = ", ".join(repr(m.value) for m in cls)
             msg = f"Unknown kernel family {value!r}; valid families are {valid}."
@@ -77,7 +77,7 @@ class Symmetry(enum.StrEnum):
     def parse(cls, value: object) -> Symmetry:
         """Return the symmetry named by ``value`` (an instance or its string value)."""
         try:
-            return cls(value)
+            return cls(str(value))
         except ValueError:
             valid = ", ".join(repr(m.value) for m in cls)
             msg = f"Unknown direction symmetry {value!r}; valid values are {valid}."

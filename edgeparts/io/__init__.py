@@ -1,0 +1,44 @@
+"""Files for densities and point sets: edgeparts ``.npz``, Nuklei TXT and XML, and PLY.
+
+- :mod:`edgeparts.io.files`: atomic writes and the generic versioned ``.npz`` container
+  (:func:`write_npz_atomic`, :func:`read_npz`, :func:`check_npz_array`, :func:`read_header`).
+- :mod:`edgeparts.io.densities`: :func:`save_density` and :func:`load_density`, built on it.
+- :mod:`edgeparts.io.nuklei`: Nuklei TXT and XML import and export, in metres or millimetres.
+- :mod:`edgeparts.io.ply`: PLY export and read.
+
+Every writer is atomic: it writes a temporary file next to the target, flushes and fsyncs
+it, then renames it over the target with :func:`os.replace`. A failed write leaves no partial
+file and no temporary file behind, and an existing file stays as it was. Every reader
+validates what it reads and raises :class:`~edgeparts.errors.FileFormatError` with a one-line
+message that names the file and what is wrong.
+"""
+
+from edgeparts.io.densities import DENSITY_SCHEMA, DENSITY_VERSION, load_density, save_density
+from edgeparts.io.files import check_npz_array, read_header, read_npz, write_npz_atomic
+from edgeparts.io.nuklei import (
+    LengthUnit,
+    export_nuklei_txt,
+    export_nuklei_xml,
+    import_nuklei_txt,
+    import_nuklei_xml,
+)
+from edgeparts.io.ply import export_density_ply, export_ply, read_ply
+
+__all__ = [
+    "DENSITY_SCHEMA",
+    "DENSITY_VERSION",
+    "LengthUnit",
+    "check_npz_array",
+    "export_density_ply",
+    "export_nuklei_txt",
+    "export_nuklei_xml",
+    "export_ply",
+    "import_nuklei_txt",
+    "import_nuklei_xml",
+    "load_density",
+    "read_header",
+    "read_npz",
+    "read_ply",
+    "save_density",
+    "write_npz_atomic",
+]

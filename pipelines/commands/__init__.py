@@ -1,0 +1,1 @@
+"""Subcommands of the ``edgeparts`` command line, one module each."""

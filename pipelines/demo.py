@@ -1,0 +1,131 @@
+"""The end-to-end demo: everything edgeparts can do so far, on generated data, offline.
+
+Today (the foundation): a mug's surface density and grasp density, their normalisation,
+sampling, Bhattacharyya coefficients under known perturbations, evaluation speed, and the
+file formats. Later issues extend it with part learning, simulation, stereo and bags.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from edgeparts import geometry, io
+from edgeparts.density import OrientedPointDensity, PoseDensity, bhattacharyya
+from edgeparts.synthetic import perturb, sample_mug, surface_grasps
+
+__all__ = ["DemoReport", "run_demo"]
+
+
+@dataclass
+class DemoReport:
+    """What the demo did: rows of (step, result) and the files it wrote."""
+
+    rows: list[tuple[str, str]] = field(default_factory=list)
+    files: list[Path] = field(default_factory=list)
+
+    def add(self, step: str, result: str) -> None:
+        """Record one result row."""
+        self.rows.append((step, result))
+
+    def table(self) -> str:
+        """The rows as a Markdown table."""
+        width = max(len(s) for s, _ in self.rows)
+        lines = [f"| {'step':<{width}} | result |", f"|{'-' * (width + 2)}|--------|"]
+        lines += [f"| {s:<{width}} | {r} |" for s, r in self.rows]
+        return "\n".join(lines)
+
+
+def _timed(fn, *args):
+    start = time.perf_counter()
+    out = fn(*args)
+    return out, (time.perf_counter() - start) * 1e3
+
+
+def run_demo(output: Path, *, seed: int = 0, n_points: int = 2000) -> DemoReport:
+    """Run the demo, writing its files under ``output``.
+
+    Parameters
+    ----------
+    output : Path
+        Folder for the files the demo writes (created if missing).
+    seed : int
+        Seed of the only random generator.
+    n_points : int
+        Surface points (and grasps) of the mug.
+
+    Returns
+    -------
+    DemoReport
+    """
+    rng = np.random.default_rng(seed)
+    output.mkdir(parents=True, exist_ok=True)
+    report = DemoReport()
+
+    # A mug (open cylinder, 40 mm radius, 100 mm tall, half-torus handle) and its grasps.
+    points, normals = sample_mug(n_points, rng)
+    surface = OrientedPointDensity(0.004, 0.2, symmetry="directed").fit(points, normals)
+    grasp_positions, grasp_quaternions = surface_grasps(points, normals, rng)
+    grasps = PoseDensity(0.005, 0.2).fit(grasp_positions, grasp_quaternions)
+    report.add("mug surface density", f"{len(surface)} oriented points, h 4 mm, sigma 0.2 rad")
+    report.add("mug grasp density", f"{len(grasps)} poses 20 mm off the surface, h 5 mm")
+
+    # Normalisation: a Monte Carlo integral over the bounding box x S^2 should be 1.
+    lo, hi = points.min(0) - 0.02, points.max(0) + 0.02
+    m = 400_000
+    qp = lo + rng.random((m, 3)) * (hi - lo)
+    qd = geometry.random_directions(m, rng)
+    values, ms = _timed(surface.score_samples, qp, qd)
+    terms = np.prod(hi - lo) * 4 * math.pi * np.exp(values)
+    integral, stderr = terms.mean(), terms.std(ddof=1) / math.sqrt(m)
+    report.add(
+        "integral of surface density",
+        f"{integral:.3f} +/- {stderr:.3f} (expect 1; {m} uniform samples)",
+    )
+    report.add("uniform-query evaluation", f"{m} queries in {ms:.0f} ms")
+
+    # Evaluation speed near the surface, both kernel families.
+    qp, qd = perturb(*sample_mug(10_000, rng), rng, position_noise=0.003, angle_noise=0.2)
+    for kernel in ("paper", "nuklei"):
+        dens = OrientedPointDensity(0.005, 0.2, kernel=kernel, symmetry="directed")
+        dens.fit(points, normals).score_samples(qp[:10], qd[:10])  # compile once
+        _, ms = _timed(dens.score_samples, qp, qd)
+        report.add(f"{kernel} kernel, 10^4 near-surface queries", f"{ms:.1f} ms")
+
+    # Bhattacharyya coefficients of the grasp density with moved copies (Eq. 10).
+    shift = np.eye(4)
+    shift[0, 3] = 0.005
+    turn = geometry.transform_from_pq(
+        np.zeros((1, 3)), geometry.quaternion_from_rotvec(np.array([[0.0, 0.0, 0.2]]))
+    )[0]
+    for name, moved in (("itself", grasps), ("a 5 mm shift", grasps.transformed(shift))):
+        est = bhattacharyya(moved, grasps, n_samples=10_000, rng=rng)
+        report.add(f"BC(grasps, {name})", f"{est.coefficient:.3f} +/- {est.stderr:.3f}")
+    est = bhattacharyya(grasps.transformed(turn), grasps, n_samples=10_000, rng=rng)
+    report.add("BC(grasps, 0.2 rad about the axis)", f"{est.coefficient:.3f} +/- {est.stderr:.3f}")
+
+    # Sampling: grasps drawn from the density stay within its kernels' reach of the mug.
+    sp, sq = grasps.sample(5000, rng=rng)
+    spread = np.linalg.norm(sp - sp.mean(0), axis=1).max()
+    report.add("5000 grasps sampled", f"all within {spread * 1e3:.0f} mm of their centroid")
+
+    # Files: our own format, then what Nuklei and point-cloud tools read.
+    files = [
+        io.save_density(output / "mug_surface.npz", surface, metadata={"object": "mug"}),
+        io.save_density(output / "mug_grasps.npz", grasps, metadata={"object": "mug"}),
+    ]
+    back = io.load_density(files[1])
+    same = np.allclose(
+        back.score_samples(sp[:100], sq[:100]), grasps.score_samples(sp[:100], sq[:100])
+    )
+    report.add("save -> load round trip", "identical densities" if same else "MISMATCH")
+    edges = OrientedPointDensity(0.004, 0.2, symmetry="axial").fit(points, normals)
+    files.append(io.export_nuklei_txt(output / "mug_edges_nuklei.txt", edges, length_unit="mm"))
+    files.append(io.export_nuklei_xml(output / "mug_grasps_nuklei.xml", grasps, length_unit="mm"))
+    files.append(io.export_density_ply(output / "mug_surface.ply", surface))
+    report.files.extend(files)
+    return report

@@ -1,0 +1,85 @@
+"""The import arrows of DESIGN.md: core <- calibration, sim <- pipelines, never backwards."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+OUTER = ("edgeparts.calibration", "edgeparts.sim", "edgeparts.pipelines")
+# folder -> packages it must not import
+FORBIDDEN = {
+    "edgeparts": OUTER,
+    "calibration": ("edgeparts.sim", "edgeparts.pipelines"),
+    "sim": ("edgeparts.calibration", "edgeparts.pipelines"),
+}
+
+
+def imported_modules(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+            names.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return names
+
+
+@pytest.mark.parametrize("folder", sorted(FORBIDDEN))
+def test_folders_import_only_downwards(folder):
+    offenders = []
+    for path in sorted((ROOT / folder).rglob("*.py")):
+        for name in imported_modules(path):
+            if any(name == bad or name.startswith(bad + ".") for bad in FORBIDDEN[folder]):
+                offenders.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert offenders == []
+
+
+def test_importing_the_whole_core_loads_no_outer_package():
+    modules = sorted(
+        ".".join(
+            ("edgeparts", *p.relative_to(ROOT / "edgeparts").with_suffix("").parts)
+        ).removesuffix(".__init__")
+        for p in (ROOT / "edgeparts").rglob("*.py")
+    )
+    assert "edgeparts.io.nuklei" in modules
+    code = (
+        "import importlib, sys\n"
+        f"for m in {modules!r}: importlib.import_module(m)\n"
+        f"bad = [m for m in sys.modules if m.startswith({OUTER!r})]\n"
+        "print(bad); sys.exit(1 if bad else 0)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=False
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_pyproject_lists_every_package():
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]
+    listed = set(config["setuptools"]["packages"])
+    mapping = config["setuptools"]["package-dir"]
+    found = set()
+    for package, folder in mapping.items():
+        for init in sorted((ROOT / folder).rglob("__init__.py")):
+            rel = init.parent.relative_to(ROOT / folder).parts
+            found.add(".".join((package, *rel)))
+    assert found <= listed, f"packages missing from pyproject.toml: {sorted(found - listed)}"
+
+
+def test_package_dirs_map_to_the_namespace():
+    import edgeparts.calibration
+    import edgeparts.pipelines
+    import edgeparts.sim
+
+    assert Path(edgeparts.calibration.__file__).parent.name == "calibration"
+    assert Path(edgeparts.sim.__file__).parent.name == "sim"
+    assert Path(edgeparts.pipelines.__file__).parent.name == "pipelines"
