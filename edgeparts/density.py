@@ -191,6 +191,21 @@ class _KernelDensity:
     # -- sampling ----------------------------------------------------------------------
 
     def _sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        p, o, _ = self.sample_with_kernels(n, rng=rng)
+        return p, o
+
+    def sample_with_kernels(
+        self, n: int, *, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Like ``sample``, also returning the index of the kernel each sample came from.
+
+        Returns
+        -------
+        positions : ndarray of shape (n, 3), metres
+        orientations : ndarray of shape (n, 3) or (n, 4)
+        kernels : ndarray of shape (n,), int
+            Indices into ``positions_``.
+        """
         self._check_fitted()
         if not isinstance(rng, np.random.Generator):
             msg = f"Expected rng to be a numpy.random.Generator, got {type(rng).__name__}."
@@ -208,7 +223,7 @@ class _KernelDensity:
             symmetric=self._symmetric,
             rng=rng,
         )
-        return self.positions_[idx] + offsets, orientations
+        return self.positions_[idx] + offsets, orientations, idx
 
     # -- derived densities -------------------------------------------------------------
 

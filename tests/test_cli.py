@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -90,3 +92,121 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys):
         == 2
     )
     assert not (tmp_path / "x.ply").exists()
+
+
+# ---------------------------------------------------------------------------------------
+# edgeparts info on object models, libraries and part dictionaries
+
+
+def _info_model(name: str, seed: int, *, grasps: bool = True):
+    from edgeparts.models import ObjectModel
+    from edgeparts.synthetic import sample_mug, surface_grasps
+
+    rng = np.random.default_rng(seed)
+    p, n = sample_mug(200, rng)
+    visual = OrientedPointDensity(0.004, 0.25, symmetry="directed").fit(p, n)
+    if not grasps:
+        return ObjectModel(name, visual, metadata={"bag": f"{name}.bag"})
+    gp, gq = surface_grasps(p[:30], n[:30], rng)
+    return ObjectModel(
+        name,
+        visual,
+        PoseDensity(0.01, 0.3).fit(gp, gq),
+        failed_grasps=PoseDensity(0.01, 0.3).fit(gp[:5], gq[:5]),
+        frame="mug_link",
+        metadata={"bag": f"{name}.bag"},
+    )
+
+
+def test_info_summarises_a_model(tmp_path, capsys):
+    model = _info_model("mug", 0)
+    path = io.save_model(tmp_path / "mug.npz", model)
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "edgeparts.model v1" in out
+    for line in (
+        "name        mug",
+        "frame       mug_link",
+        "points      200",
+        "grasps      30",
+        "failed      5",
+        f"diameter    {model.diameter * 1000:.1f} mm",
+        "visual      paper h=4.0 mm sigma=0.25 rad directed",
+        "grasp kde   paper h=10.0 mm sigma=0.3 rad",
+        "bag         mug.bag",
+    ):
+        assert line in out
+
+
+def test_info_summarises_a_library_one_line_per_object(tmp_path, capsys):
+    from edgeparts.models import ObjectLibrary
+
+    library = ObjectLibrary([_info_model("mug", 0), _info_model("cup", 1, grasps=False)])
+    path = io.save_library(tmp_path / "library.npz", library)
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "edgeparts.library v1" in out
+    assert "objects     2" in out
+    lines = out.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.split()[:2] == ["name", "frame"])
+    mug, cup = lines[header + 1].split(), lines[header + 2].split()
+    assert mug[:5] == ["mug", "mug_link", "200", "30", "5"]
+    assert cup[:5] == ["cup", "object", "200", "0", "0"]
+    assert float(mug[5]) == pytest.approx(library["mug"].diameter * 1000, abs=0.05)
+
+
+def test_info_summarises_a_dictionary_as_a_table(tmp_path, capsys):
+    from edgeparts.models import Part, PartDictionary, RankedPart
+
+    mug = _info_model("mug", 0)
+    assert mug.grasps is not None
+    ranked = []
+    for rank, (k, radius, generality) in enumerate([(0, 0.04, 0.8), (3, 0.05, 0.55)]):
+        centre = mug.grasps.positions_[k]
+        v = np.linalg.norm(mug.visual.positions_ - centre, axis=1) <= radius
+        g = np.linalg.norm(mug.grasps.positions_ - centre, axis=1) <= radius
+        part = Part("mug", centre, radius, mug.visual.subset(v), mug.grasps.subset(g))
+        ranked.append(RankedPart(part, generality, 0.01, {"cup": (generality, 0.01)}, 10 + rank))
+    dictionary = PartDictionary(ranked, 5.0, {"seed": 11, "n_candidates": 20})
+    path = io.save_dictionary(tmp_path / "parts.npz", dictionary)
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "edgeparts.dictionary v1" in out
+    assert "c           5.0" in out
+    assert "seed        11" in out
+    assert "n_candidates 20" in out
+    rows = [
+        line.split()
+        for line in out.splitlines()
+        if line.split()[:2] in (["1", "mug"], ["2", "mug"])
+    ]
+    assert len(rows) == 2
+    for row, ranked_part in zip(rows, dictionary, strict=True):
+        assert row[2] == f"{ranked_part.part.radius * 1000:.1f}"
+        assert row[3:6] == [f"{ranked_part.generality:.3f}", "+/-", "0.010"]
+        assert row[6:] == [str(ranked_part.part.n_points), str(ranked_part.part.n_grasps)]
+
+
+def test_info_reads_only_headers_and_flags_newer_versions(tmp_path, capsys):
+    path = io.save_model(tmp_path / "mug.npz", _info_model("mug", 0))
+    header = io.read_header(path)
+    header["version"] = 2
+    _, arrays = io.read_npz(path, io.MODEL_SCHEMA, 1)
+    io.write_npz_atomic(path, arrays, header)
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "edgeparts.model v2 (newer than v1" in out
+    assert "points      200" in out
+
+
+def test_info_refuses_an_unknown_schema_in_one_line(tmp_path, capsys):
+    path = io.write_npz_atomic(
+        tmp_path / "odd.npz", {"a": np.zeros(3)}, {"schema": "someone.else", "version": 1}
+    )
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("edgeparts info: error:")
+    assert "odd.npz holds schema 'someone.else'" in err
+    assert "\n" not in err
+    assert main(["info", "--json", str(path)]) == 0
+    assert json.loads(capsys.readouterr().out)["schema"] == "someone.else"

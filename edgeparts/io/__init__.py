@@ -3,6 +3,9 @@
 - :mod:`edgeparts.io.files`: atomic writes and the generic versioned ``.npz`` container
   (:func:`write_npz_atomic`, :func:`read_npz`, :func:`check_npz_array`, :func:`read_header`).
 - :mod:`edgeparts.io.densities`: :func:`save_density` and :func:`load_density`, built on it.
+- :mod:`edgeparts.io.models`: object models, libraries and part dictionaries
+  (:func:`save_model`, :func:`load_model`, :func:`save_library`, :func:`load_library`,
+  :func:`load_models`, :func:`save_dictionary`, :func:`load_dictionary`).
 - :mod:`edgeparts.io.nuklei`: Nuklei TXT and XML import and export, in metres or millimetres.
 - :mod:`edgeparts.io.ply`: PLY export and read.
 
@@ -15,6 +18,21 @@ message that names the file and what is wrong.
 
 from edgeparts.io.densities import DENSITY_SCHEMA, DENSITY_VERSION, load_density, save_density
 from edgeparts.io.files import check_npz_array, read_header, read_npz, write_npz_atomic
+from edgeparts.io.models import (
+    DICTIONARY_SCHEMA,
+    DICTIONARY_VERSION,
+    LIBRARY_SCHEMA,
+    LIBRARY_VERSION,
+    MODEL_SCHEMA,
+    MODEL_VERSION,
+    load_dictionary,
+    load_library,
+    load_model,
+    load_models,
+    save_dictionary,
+    save_library,
+    save_model,
+)
 from edgeparts.io.nuklei import (
     LengthUnit,
     export_nuklei_txt,
@@ -27,6 +45,12 @@ from edgeparts.io.ply import export_density_ply, export_ply, read_ply
 __all__ = [
     "DENSITY_SCHEMA",
     "DENSITY_VERSION",
+    "DICTIONARY_SCHEMA",
+    "DICTIONARY_VERSION",
+    "LIBRARY_SCHEMA",
+    "LIBRARY_VERSION",
+    "MODEL_SCHEMA",
+    "MODEL_VERSION",
     "LengthUnit",
     "check_npz_array",
     "export_density_ply",
@@ -36,9 +60,16 @@ __all__ = [
     "import_nuklei_txt",
     "import_nuklei_xml",
     "load_density",
+    "load_dictionary",
+    "load_library",
+    "load_model",
+    "load_models",
     "read_header",
     "read_npz",
     "read_ply",
     "save_density",
+    "save_dictionary",
+    "save_library",
+    "save_model",
     "write_npz_atomic",
 ]

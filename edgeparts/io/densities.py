@@ -4,6 +4,10 @@ A density file is a versioned ``.npz`` container of :mod:`edgeparts.io.files` wi
 :data:`DENSITY_SCHEMA` and version :data:`DENSITY_VERSION`; :func:`load_density` validates
 everything it reads and raises :class:`~edgeparts.errors.FileFormatError` with a one-line
 message that names the file and what is wrong.
+
+:func:`arrays_from_density` and :func:`density_from_arrays` turn a density into a header
+entry plus prefixed arrays and back; files that hold several densities (the object models,
+libraries and part dictionaries of :mod:`edgeparts.io.models`) are built on them.
 """
 
 from __future__ import annotations
@@ -21,12 +25,25 @@ from edgeparts.density import OrientedPointDensity, PoseDensity
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.io.files import _is_int, check_npz_array, read_npz, write_npz_atomic
 
-__all__ = ["DENSITY_SCHEMA", "DENSITY_VERSION", "load_density", "save_density"]
+__all__ = [
+    "DENSITY_SCHEMA",
+    "DENSITY_VERSION",
+    "UNITS",
+    "arrays_from_density",
+    "check_conventions",
+    "density_array_names",
+    "density_from_arrays",
+    "load_density",
+    "save_density",
+]
 
 DENSITY_SCHEMA = "edgeparts.density"
 """The ``schema`` of a density file written by :func:`save_density`."""
 DENSITY_VERSION = 1
 """The newest density file version this edgeparts writes and reads."""
+
+UNITS = {"position": "m", "orientation": "rad"}
+"""The ``units`` header entry of every edgeparts file: metres and radians."""
 
 _UNIT_TOLERANCE = 1e-6  # allowed | |v| - 1 | for stored unit vectors and quaternions
 
@@ -121,23 +138,95 @@ def save_density(
     InputError
         An unfitted density or metadata that is not plain JSON; nothing is written.
     """
-    kind, positions, orientations, weights = _fitted(density)
+    entry, arrays = arrays_from_density(density)
     header: dict[str, Any] = {
         "schema": DENSITY_SCHEMA,
         "version": DENSITY_VERSION,
-        "class": kind.name,
-        "params": _plain(density.get_params()),
-        "units": {"position": "m", "orientation": "rad"},
+        "class": entry["class"],
+        "params": entry["params"],
+        "units": dict(UNITS),
         "quaternion_order": "wxyz",
-        "n_kernels": len(positions),
+        "n_kernels": entry["n_kernels"],
     }
     if metadata is not None:
         if not isinstance(metadata, Mapping):
             msg = f"Expected metadata as a dict, got {type(metadata).__name__}."
             raise InputError(msg)
         header["metadata"] = dict(metadata)
-    arrays = {"positions": positions, kind.orientation: orientations, "weights": weights}
     return write_npz_atomic(path, arrays, header)
+
+
+def arrays_from_density(
+    density: OrientedPointDensity | PoseDensity, prefix: str = ""
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The header entry and the arrays that store a fitted density in an edgeparts file.
+
+    The building block of :func:`save_density` and of the model files of
+    :mod:`edgeparts.io.models`, which keep several densities in one file under array-name
+    prefixes; :func:`density_from_arrays` reverses it.
+
+    Parameters
+    ----------
+    density : OrientedPointDensity or PoseDensity
+        A fitted density.
+    prefix : str, default ""
+        Prepended to every array name (e.g. ``"o0_visual_"``).
+
+    Returns
+    -------
+    entry : dict
+        ``{"class": ..., "params": density.get_params(), "n_kernels": n}``, plain JSON.
+    arrays : dict of str to ndarray
+        ``prefix + "positions"`` (n, 3) metres, ``prefix + "directions"`` (n, 3) unit or
+        ``prefix + "quaternions"`` (n, 4) unit (w, x, y, z), and ``prefix + "weights"``
+        (n,), all float64.
+
+    Raises
+    ------
+    InputError
+        Not a density, or not fitted.
+    """
+    kind, positions, orientations, weights = _fitted(density)
+    entry = {
+        "class": kind.name,
+        "params": _plain(density.get_params()),
+        "n_kernels": len(positions),
+    }
+    arrays = {
+        f"{prefix}positions": positions,
+        f"{prefix}{kind.orientation}": orientations,
+        f"{prefix}weights": weights,
+    }
+    return entry, arrays
+
+
+def density_array_names(
+    density: OrientedPointDensity | PoseDensity, prefix: str = ""
+) -> tuple[str, str, str]:
+    """The names of the three arrays that store ``density`` under ``prefix``."""
+    kind = _OPD if isinstance(density, OrientedPointDensity) else _PD
+    return (f"{prefix}positions", f"{prefix}{kind.orientation}", f"{prefix}weights")
+
+
+def check_conventions(path: str | os.PathLike[str], header: Mapping[str, Any]) -> None:
+    """Check a header's ``units`` (metres, radians) and ``quaternion_order`` (wxyz).
+
+    Raises
+    ------
+    FileFormatError
+        Either key missing or with another value.
+    """
+    target = Path(os.fspath(path))
+    for key in ("units", "quaternion_order"):
+        if key not in header:
+            msg = f"{target}: its header has no {key!r}."
+            raise FileFormatError(msg)
+    if header["units"] != UNITS:
+        msg = f"{target}: units {header['units']!r}, expected metres and radians ('m', 'rad')."
+        raise FileFormatError(msg)
+    if header["quaternion_order"] != "wxyz":
+        msg = f"{target}: quaternion_order {header['quaternion_order']!r}, expected 'wxyz'."
+        raise FileFormatError(msg)
 
 
 def _check_unit_rows(path: Path, name: str, rows: np.ndarray) -> None:
@@ -178,21 +267,75 @@ def load_density(path: str | os.PathLike[str]) -> OrientedPointDensity | PoseDen
         if key not in header:
             msg = f"{target}: its header has no {key!r}."
             raise FileFormatError(msg)
-    kind = _KINDS.get(header["class"])
+    check_conventions(target, header)
+    kind = _kind(target, header, "its header")
+    expected = {"positions", kind.orientation, "weights"}
+    unexpected = sorted(set(arrays) - expected)
+    if unexpected:
+        msg = f"{target}: unexpected arrays {unexpected} in a {kind.name} file."
+        raise FileFormatError(msg)
+    return density_from_arrays(target, header, arrays)
+
+
+def _kind(path: Path, entry: Mapping[str, Any], where: str) -> _Kind:
+    if not isinstance(entry, Mapping):
+        msg = f"{path}: {where} is a JSON {type(entry).__name__}, expected an object."
+        raise FileFormatError(msg)
+    if "class" not in entry:
+        msg = f"{path}: {where} has no 'class'."
+        raise FileFormatError(msg)
+    kind = _KINDS.get(entry["class"]) if isinstance(entry["class"], str) else None
     if kind is None:
-        msg = f"{target}: class {header['class']!r} is not one of {', '.join(_KINDS)}."
+        msg = f"{path}: class {entry['class']!r} is not one of {', '.join(_KINDS)}."
         raise FileFormatError(msg)
-    if header["units"] != {"position": "m", "orientation": "rad"}:
-        msg = f"{target}: units {header['units']!r}, expected metres and radians ('m', 'rad')."
-        raise FileFormatError(msg)
-    if header["quaternion_order"] != "wxyz":
-        msg = f"{target}: quaternion_order {header['quaternion_order']!r}, expected 'wxyz'."
-        raise FileFormatError(msg)
-    n = header["n_kernels"]
+    return kind
+
+
+def density_from_arrays(
+    path: str | os.PathLike[str],
+    entry: Mapping[str, Any],
+    arrays: Mapping[str, np.ndarray],
+    prefix: str = "",
+    *,
+    where: str = "its header",
+) -> OrientedPointDensity | PoseDensity:
+    """Rebuild a density from the entry and arrays of :func:`arrays_from_density`, validated.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file they were read from, for messages.
+    entry : mapping
+        A header entry with ``class``, ``params`` and ``n_kernels``.
+    arrays : mapping of str to ndarray
+        The file's arrays, as returned by :func:`~edgeparts.io.files.read_npz`.
+    prefix : str, default ""
+        The prefix of this density's array names.
+    where : str, default "its header"
+        Where ``entry`` sits in the header, for messages (e.g. ``"its 'visual' entry"``).
+
+    Returns
+    -------
+    OrientedPointDensity or PoseDensity
+        A fitted density.
+
+    Raises
+    ------
+    FileFormatError
+        An entry key missing or wrong; arrays missing, of the wrong dtype or shape,
+        non-finite, not unit or with negative weights; parameters the class refuses.
+    """
+    target = Path(os.fspath(path))
+    kind = _kind(target, entry, where)
+    for key in ("params", "n_kernels"):
+        if key not in entry:
+            msg = f"{target}: {where} has no {key!r}."
+            raise FileFormatError(msg)
+    n = entry["n_kernels"]
     if not _is_int(n) or n < 1:
         msg = f"{target}: n_kernels is {n!r}, expected an int >= 1."
         raise FileFormatError(msg)
-    params = header["params"]
+    params = entry["params"]
     if not isinstance(params, dict):
         msg = f"{target}: params is a {type(params).__name__}, expected a JSON object."
         raise FileFormatError(msg)
@@ -200,17 +343,16 @@ def load_density(path: str | os.PathLike[str]) -> OrientedPointDensity | PoseDen
     if missing:
         msg = f"{target}: params lack {', '.join(missing)}."
         raise FileFormatError(msg)
-    expected = {"positions", kind.orientation, "weights"}
-    unexpected = sorted(set(arrays) - expected)
-    if unexpected:
-        msg = f"{target}: unexpected arrays {unexpected} in a {kind.name} file."
-        raise FileFormatError(msg)
-    positions = check_npz_array(target, arrays, "positions", (n, 3))
-    orientations = check_npz_array(target, arrays, kind.orientation, (n, kind.width))
-    weights = check_npz_array(target, arrays, "weights", (n,))
-    _check_unit_rows(target, kind.orientation, orientations)
+    orientation_name = f"{prefix}{kind.orientation}"
+    positions = check_npz_array(target, arrays, f"{prefix}positions", (n, 3))
+    orientations = check_npz_array(target, arrays, orientation_name, (n, kind.width))
+    weights = check_npz_array(target, arrays, f"{prefix}weights", (n,))
+    _check_unit_rows(target, orientation_name, orientations)
     if np.any(weights < 0) or not weights.sum() > 0:
-        msg = f"{target}: weights must be >= 0 with a positive sum, got min {weights.min():.6g}."
+        msg = (
+            f"{target}: {prefix}weights must be >= 0 with a positive sum, "
+            f"got min {weights.min():.6g}."
+        )
         raise FileFormatError(msg)
     try:
         density = kind.cls(**params)

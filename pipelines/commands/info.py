@@ -1,19 +1,26 @@
-"""Print what an edgeparts file holds, without loading its arrays.
+"""Print what an edgeparts file holds, from its header alone (no arrays are loaded).
+
+Reads densities, object models, libraries and part dictionaries; lengths are shown in mm.
 
 Example:
-  edgeparts info demo_output/mug_surface.npz
+  edgeparts info demo_output/mug_surface.npz models/*.npz parts.npz
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from edgeparts import io
+from edgeparts.errors import FileFormatError
 
 NAME = "info"
 HELP = "print what an edgeparts file holds"
+
+_MM = 1000.0  # millimetres per metre, for display
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,21 +31,149 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the raw JSON header")
 
 
+def _mm(value: Any) -> str:
+    return f"{value * _MM:.1f}" if isinstance(value, int | float) else "?"
+
+
+def _kernel(entry: Any) -> str:
+    """A density entry as 'kernel h=.. mm sigma=.. rad [symmetry]'."""
+    if not isinstance(entry, Mapping):
+        return "none"
+    params = entry.get("params", {})
+    if not isinstance(params, Mapping):
+        return str(entry.get("class", "?"))
+    text = (
+        f"{params.get('kernel', '?')} h={_mm(params.get('position_bandwidth'))} mm "
+        f"sigma={params.get('orientation_bandwidth', '?')} rad"
+    )
+    return f"{text} {params['symmetry']}" if "symmetry" in params else text
+
+
+def _diameter(entry: Mapping[str, Any]) -> str:
+    sphere = entry.get("bounding_sphere")
+    radius = sphere.get("radius") if isinstance(sphere, Mapping) else None
+    return _mm(2 * radius) if isinstance(radius, int | float) else "?"
+
+
+def _pairs(value: Any) -> list[tuple[str, str]]:
+    """The items of a JSON object, values as text (lists and objects as JSON)."""
+    if not isinstance(value, Mapping):
+        return []
+    return [
+        (str(key), json.dumps(item) if isinstance(item, list | dict) else str(item))
+        for key, item in value.items()
+    ]
+
+
+def _items(path: Path, header: Mapping[str, Any], key: str) -> list[Mapping[str, Any]]:
+    items = header.get(key, [])
+    if not isinstance(items, list) or not all(isinstance(item, Mapping) for item in items):
+        msg = f"{path}: its header's {key!r} is not a list of JSON objects."
+        raise FileFormatError(msg)
+    return items
+
+
+def _print_density(path: Path, header: Mapping[str, Any]) -> None:
+    if "class" in header:
+        print(f"  class       {header['class']}")
+    if "n_kernels" in header:
+        print(f"  kernels     {header['n_kernels']}")
+    for key, value in _pairs(header.get("params")) + _pairs(header.get("metadata")):
+        print(f"  {key:<11} {value}")
+
+
+def _print_model(path: Path, header: Mapping[str, Any]) -> None:
+    print(f"  name        {header.get('name')}")
+    print(f"  frame       {header.get('frame')}")
+    print(f"  points      {header.get('n_points')}")
+    print(f"  grasps      {header.get('n_grasps')}")
+    print(f"  failed      {header.get('n_failed_grasps')}")
+    print(f"  diameter    {_diameter(header)} mm")
+    print(f"  visual      {_kernel(header.get('visual'))}")
+    print(f"  grasp kde   {_kernel(header.get('grasps'))}")
+    for key, value in _pairs(header.get("metadata")):
+        print(f"  {key:<11} {value}")
+
+
+def _print_library(path: Path, header: Mapping[str, Any]) -> None:
+    objects = _items(path, header, "objects")
+    print(f"  objects     {header.get('n_objects', len(objects))}")
+    rows = [
+        (
+            str(o.get("name")),
+            str(o.get("frame")),
+            str(o.get("n_points")),
+            str(o.get("n_grasps")),
+            str(o.get("n_failed_grasps")),
+            _diameter(o),
+            _kernel(o.get("visual")),
+        )
+        for o in objects
+    ]
+    _table(("name", "frame", "points", "grasps", "failed", "diam mm", "visual kernel"), rows)
+
+
+def _print_dictionary(path: Path, header: Mapping[str, Any]) -> None:
+    parts = _items(path, header, "parts")
+    print(f"  c           {header.get('c')}")
+    print(f"  parts       {header.get('n_parts', len(parts))}")
+    for key, value in _pairs(header.get("params")):
+        print(f"  {key:<11} {value}")
+    rows = []
+    for rank, part in enumerate(parts, start=1):
+        generality, stderr = part.get("generality"), part.get("stderr")
+        score = (
+            f"{generality:.3f} +/- {stderr:.3f}"
+            if isinstance(generality, int | float) and isinstance(stderr, int | float)
+            else "?"
+        )
+        rows.append(
+            (
+                str(rank),
+                str(part.get("source")),
+                _mm(part.get("radius")),
+                score,
+                str(part.get("n_points")),
+                str(part.get("n_grasps")),
+            )
+        )
+    _table(("rank", "source", "radius mm", "generality", "points", "grasps"), rows)
+
+
+def _table(titles: tuple[str, ...], rows: Sequence[tuple[str, ...]]) -> None:
+    widths = [max(len(cell) for cell in column) for column in zip(titles, *rows, strict=True)]
+    for row in (titles, *rows):
+        cells = (cell.ljust(width) for cell, width in zip(row, widths, strict=True))
+        print(("  " + "  ".join(cells)).rstrip())
+
+
+_SUMMARIES: dict[str, tuple[int, Callable[[Path, Mapping[str, Any]], None]]] = {
+    io.DENSITY_SCHEMA: (io.DENSITY_VERSION, _print_density),
+    io.MODEL_SCHEMA: (io.MODEL_VERSION, _print_model),
+    io.LIBRARY_SCHEMA: (io.LIBRARY_VERSION, _print_library),
+    io.DICTIONARY_SCHEMA: (io.DICTIONARY_VERSION, _print_dictionary),
+}
+
+
 def run(args: argparse.Namespace) -> int:
-    """Print the header of each file."""
+    """Print a summary of each file's header."""
     for path in args.files:
         header = io.read_header(path)
         if args.json:
             print(json.dumps(header, indent=2, sort_keys=True))
             continue
+        schema, version = header["schema"], header["version"]
+        if schema not in _SUMMARIES:
+            msg = (
+                f"{path} holds schema {schema!r}, which edgeparts info does not know; it reads "
+                f"{', '.join(sorted(_SUMMARIES))} (try --json)."
+            )
+            raise FileFormatError(msg)
+        supported, summary = _SUMMARIES[schema]
+        newer = (
+            f" (newer than v{supported}, which this edgeparts reads)" if version > supported else ""
+        )
         print(f"{path}:")
-        print(f"  schema      {header.get('schema')} v{header.get('version')}")
-        if "class" in header:
-            print(f"  class       {header['class']}")
-        if "n_kernels" in header:
-            print(f"  kernels     {header['n_kernels']}")
-        for key, value in header.get("params", {}).items():
-            print(f"  {key:<11} {value}")
-        for key, value in header.get("metadata", {}).items():
-            print(f"  {key:<11} {value}")
+        print(f"  schema      {schema} v{version}{newer}")
+        summary(path, header)
     return 0

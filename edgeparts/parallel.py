@@ -1,0 +1,744 @@
+"""Run independent tasks serially, on local processes or on a Dask cluster, reproducibly.
+
+:func:`run_tasks` calls ``fn(shared, task, seed)`` once per task and returns the results by
+task index. Each task gets its own :class:`numpy.random.SeedSequence` from
+:func:`task_seeds` (``SeedSequence(seed).spawn(n)``), and ``fn`` builds its generator with
+``np.random.default_rng(seed)``, so a task's result depends only on its index, never on the
+backend or the number of workers:
+
+- ``workers=1`` (the default): in this process, one task after the other, nothing pickled.
+- ``workers=N``: a :class:`~concurrent.futures.ProcessPoolExecutor` of N "spawn" processes
+  (safe next to threads and numba). ``shared`` goes to each worker once, through the pool
+  initializer, and each worker limits its numeric libraries to one thread.
+- ``scheduler="tcp://HOST:PORT"`` (or a :class:`distributed.Client`): a Dask cluster, started
+  elsewhere with ``dask scheduler`` and ``dask worker tcp://HOST:8786``. ``shared`` is
+  scattered to every worker once.
+
+:class:`ResultStore` makes long jobs resumable: ``on_result`` writes each finished task to a
+checkpoint directory as it arrives, and a rerun skips what is already there::
+
+    store = ResultStore(out / "generality", key={"seed": seed, "n_parts": n})
+    seeds = task_seeds(seed, len(tasks))
+    run_tasks(fn, tasks, seeds=seeds, skip=store.completed(),
+              on_result=lambda i, r: store.write(i, {"scores": r}, {}))
+    results = store.read_all()
+
+With ``workers > 1`` the workers import ``fn`` by its module and name, so ``fn`` (and every
+task) must be picklable: a function defined at the top level of a module, not a lambda. A
+script that calls :func:`run_tasks` with ``workers > 1`` needs the usual
+``if __name__ == "__main__":`` guard, since "spawn" workers import the main module.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import multiprocessing
+import multiprocessing.context
+import os
+import pickle
+import re
+import signal
+import sys
+import threading
+import uuid
+import warnings
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeGuard, TypeVar, cast
+
+import numpy as np
+
+from edgeparts.errors import FileFormatError, InputError
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+__all__ = [
+    "RESULT_SCHEMA",
+    "RESULT_VERSION",
+    "STORE_SCHEMA",
+    "ResultStore",
+    "run_tasks",
+    "task_seeds",
+]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+#: Schema and version of ``manifest.json`` in a :class:`ResultStore` directory.
+STORE_SCHEMA = "edgeparts.result_store"
+#: Schema and version of each task file (``task-000042.npz``) of a :class:`ResultStore`.
+RESULT_SCHEMA = "edgeparts.task_result"
+RESULT_VERSION = 1
+
+_MANIFEST = "manifest.json"
+_TASK_FILE = re.compile(r"task-(\d+)\.npz\Z")
+_HOST = r"\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9._-]*[A-Za-z0-9])?"
+_ADDRESS = re.compile(rf"(?:tcp://)?(?P<host>{_HOST}):(?P<port>\d{{1,5}})\Z")
+_START_SCHEDULER = (
+    "start one with `dask scheduler` (older Dask: `dask-scheduler`) and workers with "
+    "`dask worker tcp://HOST:8786`"
+)
+
+# Every worker process runs its numeric libraries on one thread: N workers x M threads
+# would oversubscribe the cores. These are set in the environment the worker starts with,
+# so they hold before it imports numpy (OpenBLAS/MKL read them once, at load).
+_WORKER_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+    "NUMBA_NUM_THREADS": "1",
+}
+_ENV_LOCK = threading.Lock()
+
+# The worker's copy of ``shared``, set once by the pool initializer.
+_worker_shared: Any = None
+
+
+def _is_int(value: object) -> TypeGuard[int]:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def task_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
+    """Independent seeds for ``n`` tasks of a run seeded with ``seed``.
+
+    Parameters
+    ----------
+    seed : int
+        The run's seed (``--seed``), >= 0.
+    n : int
+        The number of tasks, >= 0.
+
+    Returns
+    -------
+    list of numpy.random.SeedSequence
+        ``SeedSequence(seed).spawn(n)``: task ``i`` gets element ``i`` whatever runs it, so
+        its draws (``np.random.default_rng(seeds[i])``) do not depend on the backend or the
+        number of workers.
+
+    Raises
+    ------
+    InputError
+        A seed or ``n`` that is not an int >= 0.
+    """
+    if not _is_int(seed) or seed < 0:
+        msg = f"Expected the seed as an int >= 0, got {seed!r}."
+        raise InputError(msg)
+    if not _is_int(n) or n < 0:
+        msg = f"Expected the number of tasks as an int >= 0, got {n!r}."
+        raise InputError(msg)
+    return np.random.SeedSequence(int(seed)).spawn(int(n))
+
+
+def run_tasks(
+    fn: Callable[[Any, T, np.random.SeedSequence], R],
+    tasks: Sequence[T],
+    *,
+    shared: Any = None,
+    seeds: Sequence[np.random.SeedSequence],
+    workers: int = 1,
+    scheduler: str | Client | None = None,
+    on_result: Callable[[int, R], object] | None = None,
+    progress: str | None = None,
+    skip: Collection[int] = (),
+    connect_timeout: float = 10.0,
+) -> dict[int, R]:
+    """Call ``fn(shared, tasks[i], seeds[i])`` for every task index ``i`` not in ``skip``.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(shared, task, seed) -> result``, where ``seed`` is the task's
+        :class:`~numpy.random.SeedSequence`; ``fn`` makes its own generator with
+        ``np.random.default_rng(seed)``. With ``workers > 1`` or a scheduler it must be
+        picklable: a top-level function of an importable module.
+    tasks : sequence
+        One item per task (picklable, and small: it is sent with each task).
+    shared : object, optional
+        Read-only data every task needs (models, a dictionary). Sent once per worker, not
+        once per task; tasks must not modify it.
+    seeds : sequence of numpy.random.SeedSequence
+        One per task, from :func:`task_seeds`.
+    workers : int, default 1
+        1 runs the tasks here, one after the other; N > 1 runs them on up to N local
+        "spawn" processes (a single task to run runs here). Ignored when ``scheduler`` is
+        given.
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address, ``"tcp://HOST:PORT"`` or ``"HOST:PORT"``, or a connected
+        client. A client made here is closed at the end; a client passed in stays open.
+    on_result : callable, optional
+        ``on_result(index, result)``, called in this process as each task finishes, in the
+        order they finish; e.g. :meth:`ResultStore.write` to checkpoint it.
+    progress : str, optional
+        If given, a one-line tqdm progress bar with this description on stderr (tqdm turns
+        it off when stderr is not a terminal); skipped tasks count as done.
+    skip : collection of int, default ()
+        Indices not to run, e.g. :meth:`ResultStore.completed` of an interrupted run.
+    connect_timeout : float, default 10.0
+        Seconds to wait for the scheduler to answer.
+
+    Returns
+    -------
+    dict of int to result
+        The result of every task that ran, by index, in index order (skipped tasks are not
+        in it).
+
+    Raises
+    ------
+    InputError
+        Bad ``workers``, ``scheduler``, ``seeds`` or ``skip``, or a scheduler that does not
+        answer within ``connect_timeout``.
+    Exception
+        The first error raised by a task, re-raised here with a note naming its index; the
+        tasks not yet started are cancelled and the workers stopped. KeyboardInterrupt is
+        handled the same way; results delivered before it have been through ``on_result``.
+    """
+    task_list = list(tasks)
+    n = len(task_list)
+    seed_list = _check_seeds(seeds, n)
+    done = _check_skip(skip, n)
+    address = _check_scheduler(scheduler)
+    if scheduler is None and (not _is_int(workers) or workers < 1):
+        msg = f"Expected workers as an int >= 1, got {workers!r}."
+        raise InputError(msg)
+    if not isinstance(connect_timeout, int | float) or not connect_timeout > 0:
+        msg = f"Expected connect_timeout as a number of seconds > 0, got {connect_timeout!r}."
+        raise InputError(msg)
+    todo = [i for i in range(n) if i not in done]
+    results: dict[int, R] = {}
+    with _progress_bar(progress, n, n - len(todo)) as advance:
+
+        def deliver(index: int, result: R) -> None:
+            results[index] = result
+            if on_result is not None:
+                on_result(index, result)
+            advance()
+
+        if scheduler is not None:
+            _run_dask(
+                fn,
+                task_list,
+                todo,
+                shared,
+                seed_list,
+                scheduler,
+                address,
+                deliver,
+                float(connect_timeout),
+            )
+        elif workers == 1 or len(todo) <= 1:
+            _run_serial(fn, task_list, todo, shared, seed_list, deliver)
+        else:
+            _run_pool(fn, task_list, todo, shared, seed_list, int(workers), deliver)
+    return {i: results[i] for i in sorted(results)}
+
+
+def _check_seeds(seeds: Sequence[np.random.SeedSequence], n: int) -> list[Any]:
+    seed_list = list(seeds)
+    if len(seed_list) != n:
+        msg = (
+            f"Expected one seed per task ({n}), got {len(seed_list)}; "
+            "make them with task_seeds(seed, len(tasks))."
+        )
+        raise InputError(msg)
+    for i, seed in enumerate(seed_list):
+        if not isinstance(seed, np.random.SeedSequence):
+            msg = (
+                f"Expected seeds as numpy SeedSequences from task_seeds(), got "
+                f"{type(seed).__name__} at index {i}."
+            )
+            raise InputError(msg)
+    return seed_list
+
+
+def _check_skip(skip: Collection[int], n: int) -> set[int]:
+    done: set[int] = set()
+    for index in skip:
+        if not _is_int(index) or not 0 <= index < n:
+            msg = f"Expected skip to hold task indices in [0, {n}), got {index!r}."
+            raise InputError(msg)
+        done.add(int(index))
+    return done
+
+
+def _check_scheduler(scheduler: object) -> str | None:
+    """Return the normalised address (``tcp://HOST:PORT``) of a scheduler string."""
+    if scheduler is None:
+        return None
+    if isinstance(scheduler, str):
+        match = _ADDRESS.match(scheduler.strip())
+        if match is None or not 1 <= int(match["port"]) <= 65535:
+            msg = (
+                f"Expected the Dask scheduler as tcp://HOST:PORT or HOST:PORT, got "
+                f"{scheduler!r}; {_START_SCHEDULER}."
+            )
+            raise InputError(msg)
+        return f"tcp://{match['host']}:{int(match['port'])}"
+    from distributed import Client
+
+    if isinstance(scheduler, Client):
+        return None
+    msg = (
+        f"Expected the Dask scheduler as an address string (tcp://HOST:PORT) or a "
+        f"distributed.Client, got {type(scheduler).__name__}."
+    )
+    raise InputError(msg)
+
+
+@contextlib.contextmanager
+def _progress_bar(
+    description: str | None, total: int, initial: int
+) -> Iterator[Callable[[], None]]:
+    if description is None:
+        yield lambda: None
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=total,
+        initial=initial,
+        desc=description,
+        unit="task",
+        file=sys.stderr,
+        disable=None,
+        dynamic_ncols=True,
+    )
+    try:
+        yield lambda: bar.update(1)
+    finally:
+        bar.close()
+
+
+def _note(err: BaseException, index: int, n: int) -> None:
+    err.add_note(f"(raised by task {index} of {n} in edgeparts.parallel.run_tasks)")
+
+
+def _run_serial(
+    fn: Callable[[Any, T, np.random.SeedSequence], R],
+    tasks: list[T],
+    todo: list[int],
+    shared: Any,
+    seeds: list[np.random.SeedSequence],
+    deliver: Callable[[int, R], None],
+) -> None:
+    for i in todo:
+        try:
+            result = fn(shared, tasks[i], seeds[i])
+        except Exception as err:
+            _note(err, i, len(tasks))
+            raise
+        deliver(i, result)
+
+
+# --- local processes ---------------------------------------------------------------------
+
+
+class _WorkerProcess(multiprocessing.context.SpawnProcess):
+    """A spawn process that starts with the one-thread environment of ``_WORKER_ENV``."""
+
+    def start(self) -> None:
+        # The child copies this process's environment when it is executed, so set the
+        # variables for the moment of the start only (under a lock, restored after).
+        with _ENV_LOCK:
+            saved = {name: os.environ.get(name) for name in _WORKER_ENV}
+            os.environ.update(_WORKER_ENV)
+            try:
+                super().start()
+            finally:
+                for name, value in saved.items():
+                    if value is None:
+                        os.environ.pop(name, None)
+                    else:
+                        os.environ[name] = value
+
+
+class _WorkerContext(multiprocessing.context.SpawnContext):
+    Process = _WorkerProcess
+
+
+def _init_worker(shared: Any) -> None:
+    """Pool initializer: runs once in each worker, before its first task."""
+    global _worker_shared
+    # Ctrl-C reaches the whole process group; the main process handles it and stops us.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.update(_WORKER_ENV)
+    with contextlib.suppress(ImportError):
+        import threadpoolctl
+
+        threadpoolctl.threadpool_limits(limits=1)
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        # Exit if the main process dies (SIGKILL, OOM): the pool cannot tell us any more,
+        # and a worker blocked on its task queue would otherwise live on forever.
+        def exit_with_parent() -> None:
+            parent.join()
+            os._exit(1)
+
+        threading.Thread(
+            target=exit_with_parent, name="edgeparts-parent-watch", daemon=True
+        ).start()
+    _worker_shared = shared
+
+
+def _call_in_worker(fn: Callable[[Any, T, np.random.SeedSequence], R], task: T, seed: Any) -> R:
+    return fn(_worker_shared, task, seed)
+
+
+def _check_picklable(fn: object) -> None:
+    try:
+        pickle.dumps(fn)
+    except Exception as err:
+        name = getattr(fn, "__qualname__", type(fn).__name__)
+        msg = (
+            f"With workers > 1, fn must be picklable: a function defined at the top level of "
+            f"a module, not a lambda or a nested function; {name} is not ({err})."
+        )
+        raise InputError(msg) from err
+
+
+def _run_pool(
+    fn: Callable[[Any, T, np.random.SeedSequence], R],
+    tasks: list[T],
+    todo: list[int],
+    shared: Any,
+    seeds: list[np.random.SeedSequence],
+    workers: int,
+    deliver: Callable[[int, R], None],
+) -> None:
+    _check_picklable(fn)
+    executor = ProcessPoolExecutor(
+        max_workers=min(workers, len(todo)),
+        mp_context=_WorkerContext(),
+        initializer=_init_worker,
+        initargs=(shared,),
+    )
+    futures: dict[Future[R], int] = {}
+    try:
+        for i in todo:
+            futures[executor.submit(_call_in_worker, fn, tasks[i], seeds[i])] = i
+        for future in as_completed(futures):
+            i = futures[future]
+            try:
+                result = future.result()
+            except Exception as err:
+                _note(err, i, len(tasks))
+                raise
+            deliver(i, result)
+    except BaseException:
+        _stop_pool(executor, futures)
+        raise
+    executor.shutdown(wait=True)
+
+
+def _stop_pool(executor: ProcessPoolExecutor, futures: Collection[Future[Any]]) -> None:
+    """Cancel what has not started and stop the workers now, without waiting for tasks."""
+    for future in futures:
+        future.cancel()
+    # The running tasks cannot be cancelled; terminate their processes so that shutdown
+    # does not wait for them (finished work has been delivered; the rest is lost).
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    executor.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.terminate()
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.join(timeout=5)
+    executor.shutdown(wait=True)
+
+
+# --- Dask --------------------------------------------------------------------------------
+
+
+def _connect(address: str, timeout: float) -> Client:
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError) as err:
+        msg = (
+            f"Cannot reach the Dask scheduler at {address} within {timeout:g} s ({err}); "
+            f"{_START_SCHEDULER}, then pass its address."
+        )
+        raise InputError(msg) from err
+
+
+def _run_dask(
+    fn: Callable[[Any, T, np.random.SeedSequence], R],
+    tasks: list[T],
+    todo: list[int],
+    shared: Any,
+    seeds: list[np.random.SeedSequence],
+    scheduler: str | Client,
+    address: str | None,
+    deliver: Callable[[int, R], None],
+    timeout: float,
+) -> None:
+    from distributed import as_completed as dask_as_completed
+
+    client = _connect(address, timeout) if address is not None else cast("Client", scheduler)
+    futures: list[Any] = []
+    try:
+        if not todo:
+            return
+        if not client.scheduler_info().get("workers"):
+            warnings.warn(
+                f"The Dask scheduler at {client.scheduler.address} has no workers yet; the "
+                "tasks wait until one joins (`dask worker ADDRESS`).",
+                stacklevel=3,
+            )
+        # A list, so that a shared list or dict is one object, not scattered item by item.
+        [shared_future] = client.scatter([shared], broadcast=True, hash=False)
+        run = uuid.uuid4().hex[:12]
+        name = re.sub(r"[^A-Za-z0-9_]", "_", getattr(fn, "__name__", "task"))
+        index_of: dict[str, int] = {}
+        for i in todo:
+            key = f"edgeparts-{name}-{run}-{i}"
+            futures.append(
+                client.submit(fn, shared_future, tasks[i], seeds[i], key=key, pure=False)
+            )
+            index_of[key] = i
+        for future in dask_as_completed(futures, loop=client.loop):
+            i = index_of[future.key]
+            try:
+                result = future.result()
+            except Exception as err:
+                _note(err, i, len(tasks))
+                raise
+            deliver(i, result)
+            future.release()
+    except BaseException:
+        with contextlib.suppress(Exception):
+            client.cancel(futures)
+        raise
+    finally:
+        futures.clear()
+        if address is not None:
+            with contextlib.suppress(Exception):
+                client.close()
+
+
+# --- checkpoints -------------------------------------------------------------------------
+
+
+def _plain_json(value: Mapping[str, Any], what: str) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        msg = f"Expected {what} as a dict of JSON values, got {type(value).__name__}."
+        raise InputError(msg)
+    try:
+        text = json.dumps(dict(value), allow_nan=False, sort_keys=True)
+    except (TypeError, ValueError) as err:
+        msg = f"Expected {what} as plain JSON (str, int, float, bool, None, lists, dicts): {err}."
+        raise InputError(msg) from err
+    plain: dict[str, Any] = json.loads(text)
+    return plain
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
+    try:
+        with open(temporary, "x", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(temporary, path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            temporary.unlink()
+        msg = f"Cannot write {path}: {err.strerror or err}."
+        raise InputError(msg) from err
+
+
+class ResultStore:
+    """A checkpoint directory of finished task results, one ``.npz`` file per task.
+
+    The directory holds ``manifest.json`` (schema :data:`STORE_SCHEMA`, version 1, and the
+    run's ``key``) and ``task-000042.npz`` per finished task: edgeparts' pickle-free
+    ``.npz`` (schema :data:`RESULT_SCHEMA`) with the task's arrays and a JSON ``meta``.
+    Every file is written atomically, so a run killed at any moment leaves only whole
+    files; a file that does not read back is treated as not done.
+
+    Parameters
+    ----------
+    directory : str or os.PathLike
+        Created if missing (with its parents).
+    key : mapping of str to JSON values
+        The settings that determine the results (seed, inputs, parameters). A directory
+        written with another key is refused, so that results of two runs never mix.
+
+    Raises
+    ------
+    InputError
+        A key that is not plain JSON, a directory that cannot be written, or one that
+        holds another run's results (the message names the first differing setting).
+    FileFormatError
+        A manifest that is not readable or is of a newer version.
+    """
+
+    def __init__(self, directory: str | os.PathLike[str], key: Mapping[str, Any]) -> None:
+        self._directory = Path(os.fspath(directory))
+        self._key = _plain_json(key, "the result store key")
+        manifest = self._directory / _MANIFEST
+        if manifest.exists():
+            self._check_manifest(manifest)
+            return
+        if self._directory.is_dir() and any(self._task_files()):
+            msg = (
+                f"{self._directory} holds task results but no {_MANIFEST}, so their settings "
+                "are unknown; pass a new directory, or delete this one to start over."
+            )
+            raise InputError(msg)
+        try:
+            self._directory.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            msg = f"Cannot create the result directory {self._directory}: {err.strerror or err}."
+            raise InputError(msg) from err
+        header = {"schema": STORE_SCHEMA, "version": 1, "key": self._key}
+        _write_text_atomic(manifest, json.dumps(header, indent=2, sort_keys=True) + "\n")
+
+    @property
+    def directory(self) -> Path:
+        """The checkpoint directory."""
+        return self._directory
+
+    @property
+    def key(self) -> dict[str, Any]:
+        """The run's settings, as stored in the manifest (a copy)."""
+        return json.loads(json.dumps(self._key))  # type: ignore[no-any-return]
+
+    def _check_manifest(self, manifest: Path) -> None:
+        fix = f"delete {self._directory} to start over, or pass a new directory"
+        try:
+            header = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:
+            msg = f"{manifest} is not readable JSON ({err}); {fix}."
+            raise FileFormatError(msg) from err
+        if not isinstance(header, dict) or header.get("schema") != STORE_SCHEMA:
+            msg = f"{manifest} is not an edgeparts result store manifest; {fix}."
+            raise FileFormatError(msg)
+        version = header.get("version")
+        if not _is_int(version) or version < 1:
+            msg = f"{manifest}: its version is {version!r}, expected an int >= 1; {fix}."
+            raise FileFormatError(msg)
+        if version > 1:
+            msg = f"{manifest} is version {version}, newer than this edgeparts reads: upgrade."
+            raise FileFormatError(msg)
+        stored = header.get("key")
+        if not isinstance(stored, dict):
+            msg = f"{manifest} has no 'key' object; {fix}."
+            raise FileFormatError(msg)
+        for name in sorted(set(stored) | set(self._key)):
+            missing = "<missing>"
+            there, here = stored.get(name, missing), self._key.get(name, missing)
+            if there != here:
+                msg = (
+                    f"{self._directory} holds results of another run: setting {name!r} is "
+                    f"{json.dumps(there) if there is not missing else missing} there but "
+                    f"{json.dumps(here) if here is not missing else missing} now; pass a new "
+                    f"directory, or delete {self._directory} to start over."
+                )
+                raise InputError(msg)
+
+    def path(self, index: int) -> Path:
+        """The file of task ``index``: ``DIRECTORY/task-000042.npz``."""
+        if not _is_int(index) or index < 0:
+            msg = f"Expected a task index as an int >= 0, got {index!r}."
+            raise InputError(msg)
+        return self._directory / f"task-{int(index):06d}.npz"
+
+    def _task_files(self) -> Iterator[tuple[int, Path]]:
+        with contextlib.suppress(FileNotFoundError):
+            for entry in sorted(self._directory.iterdir()):
+                match = _TASK_FILE.match(entry.name)
+                if match is not None:
+                    yield int(match[1]), entry
+
+    def write(
+        self, index: int, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any] | None = None
+    ) -> Path:
+        """Write the result of task ``index`` atomically, replacing any earlier one.
+
+        Parameters
+        ----------
+        index : int
+            The task index, >= 0.
+        arrays : mapping of str to ndarray
+            The result's arrays, by name (see :func:`edgeparts.io.files.write_npz_atomic`).
+        meta : mapping of str to JSON values, optional
+            Small values (scores, counts, timings) stored in the file's JSON header.
+
+        Returns
+        -------
+        Path
+            The file written.
+        """
+        from edgeparts.io.files import write_npz_atomic
+
+        path = self.path(index)
+        header = {
+            "schema": RESULT_SCHEMA,
+            "version": RESULT_VERSION,
+            "index": int(index),
+            "meta": _plain_json(meta or {}, f"the meta of task {index}"),
+        }
+        return write_npz_atomic(path, arrays, header)
+
+    def read(self, index: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """Read the result of task ``index``: ``(meta, arrays)``.
+
+        Raises
+        ------
+        FileFormatError
+            No such file, or one that is truncated, corrupt or of another task.
+        """
+        return self._read(index, self.path(index))
+
+    def _read(self, index: int, path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        from edgeparts.io.files import read_npz
+
+        header, arrays = read_npz(path, RESULT_SCHEMA, RESULT_VERSION)
+        meta = header.get("meta")
+        if header.get("index") != index or not isinstance(meta, dict):
+            msg = f"{path}: its header is not that of task {index} (index {header.get('index')!r})."
+            raise FileFormatError(msg)
+        return meta, arrays
+
+    def _scan(self) -> Iterator[tuple[int, tuple[dict[str, Any], dict[str, np.ndarray]]]]:
+        """Yield every readable task result; warn about and remove the unreadable ones."""
+        for leftover in self._directory.glob(".task-*.tmp"):  # of writes killed midway
+            with contextlib.suppress(OSError):
+                leftover.unlink()
+        for index, path in self._task_files():
+            try:
+                yield index, self._read(index, path)
+            except FileFormatError as err:
+                warnings.warn(
+                    f"Removed the unreadable result file {path} ({err}); task {index} will "
+                    "run again.",
+                    stacklevel=3,
+                )
+                with contextlib.suppress(OSError):
+                    path.unlink()
+
+    def completed(self) -> set[int]:
+        """The indices of the tasks whose results are stored and read back.
+
+        A truncated or corrupt task file (a disk that filled up, a copy cut short) counts
+        as not done: it is removed with a warning, so that the task runs again. Leftover
+        temporary files of interrupted writes are removed too.
+        """
+        return {index for index, _ in self._scan()}
+
+    def read_all(self) -> dict[int, tuple[dict[str, Any], dict[str, np.ndarray]]]:
+        """Every stored result, ``{index: (meta, arrays)}`` in index order.
+
+        Unreadable files are handled as by :meth:`completed`.
+        """
+        return dict(self._scan())
+
+    def __repr__(self) -> str:
+        return f"ResultStore({str(self._directory)!r}, key={self._key!r})"

@@ -1,0 +1,556 @@
+"""Pose density of a part in an object (Eq. 2-4, 6) and the search for its modes.
+
+The pose density of a model (a part's visual density ``v_p``) in a scene (an object's visual
+density ``v_o``) is the SE(3) cross-correlation of Eq. 6,
+
+    q(x) = integral v_p(y - x) v_o(y) dy = E_{z ~ v_p} [ v_o(t_x(z)) ],
+
+the second form because a rigid motion preserves volume. :class:`PoseScorer` estimates it by
+Monte Carlo (Eq. 4) with M samples of ``v_p`` drawn once, so that q is a smooth function of
+x (common random numbers) and poses are compared on equal terms.
+
+:func:`align` finds the modes of q. Hypotheses come from point-pair features
+(:mod:`edgeparts.ppf`): a pair of oriented points of the scene and a pair of the model with
+the same distance and angles determine a pose, and per scene reference point the poses are
+voted in (model point, rotation angle) space, so the handle of a mug or a small part gets
+its own votes however much surface surrounds it. The best-voted hypotheses are scored with
+a widened density, the best distinct ones refined by robust iterative closest points
+(point-to-plane for surfaces, point-to-line for edges), and the refined poses ranked by
+the Monte Carlo q of the actual densities. The search is deterministic for a given ``rng``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from edgeparts import geometry, ppf
+from edgeparts.density import OrientedPointDensity
+from edgeparts.errors import InputError
+from edgeparts.kernels import Symmetry
+
+__all__ = [
+    "AlignmentOptions",
+    "AlignmentResult",
+    "PoseScorer",
+    "align",
+    "powered_pose_samples",
+    "widened",
+]
+
+
+def _check_visual(density: object, name: str) -> OrientedPointDensity:
+    if not isinstance(density, OrientedPointDensity) or not hasattr(density, "n_kernels_"):
+        msg = f"Expected {name} to be a fitted OrientedPointDensity, got {type(density).__name__}."
+        raise InputError(msg)
+    return density
+
+
+def _check_pair(model: object, scene: object) -> tuple[OrientedPointDensity, OrientedPointDensity]:
+    m = _check_visual(model, "the model (part) visual density")
+    s = _check_visual(scene, "the scene (object) visual density")
+    if Symmetry.parse(m.symmetry) is not Symmetry.parse(s.symmetry):
+        msg = (
+            f"Cannot align a {Symmetry.parse(m.symmetry).value} density with a "
+            f"{Symmetry.parse(s.symmetry).value} one; surface normals and edges do not mix."
+        )
+        raise InputError(msg)
+    return m, s
+
+
+class PoseScorer:
+    """Monte Carlo estimate of the pose density q(x) of Eq. 6.
+
+    ``q(x) = E_{z ~ v_p}[v_o(t_x(z))]``. With ``method="centres"`` (the default) z runs over
+    the kernel centres of ``v_p`` (all of them, or a weighted random subset of
+    ``n_samples``) and each kernel's own spread is integrated analytically: a Gaussian
+    kernel of width h_p averaged over a Gaussian density of width h_o is that density with
+    width sqrt(h_o^2 + h_p^2) (and likewise, to first order, for the orientation kernels).
+    This Rao-Blackwellised estimate has far less variance than drawing noisy samples, which
+    is what lets the handle of a mug decide its roll. ``method="samples"`` is the literal
+    Eq. 4: M samples of ``v_p`` evaluated in ``v_o``. For the ``nuklei`` cone the widened
+    density is the same width rule applied to cones (an approximation). Either way the
+    points are drawn once, so q is a smooth function of x and poses compare on equal terms.
+
+    Parameters
+    ----------
+    model : OrientedPointDensity
+        ``v_p``, the part's (model's) visual density, in the model frame.
+    scene : OrientedPointDensity
+        ``v_o``, the object's (scene's) visual density, in the scene frame.
+    n_samples : int
+        Points of ``v_p`` used.
+    rng : numpy.random.Generator
+    method : {"centres", "samples"}
+
+    Attributes
+    ----------
+    points, directions : ndarray of shape (M, 3)
+        The points of ``v_p`` used (model frame).
+    weights : ndarray of shape (M,)
+        Their weights, summing to 1.
+    target : OrientedPointDensity
+        The scene density they are evaluated in.
+    """
+
+    def __init__(
+        self,
+        model: OrientedPointDensity,
+        scene: OrientedPointDensity,
+        *,
+        n_samples: int = 1000,
+        rng: np.random.Generator,
+        method: str = "centres",
+    ) -> None:
+        self.model, self.scene = _check_pair(model, scene)
+        if (
+            isinstance(n_samples, bool)
+            or not isinstance(n_samples, int | np.integer)
+            or n_samples < 1
+        ):
+            msg = f"Expected n_samples to be an integer >= 1, got {n_samples!r}."
+            raise InputError(msg)
+        if method == "samples":
+            self.points, self.directions = self.model.sample(int(n_samples), rng=rng)
+            self.weights = np.full(len(self.points), 1.0 / len(self.points))
+            self.target = self.scene
+        elif method == "centres":
+            w = self.model.weights_ / self.model.total_weight_
+            if self.model.n_kernels_ > n_samples:
+                idx = rng.choice(self.model.n_kernels_, size=int(n_samples), replace=False, p=None)
+                idx.sort()
+                w = w[idx] / w[idx].sum()
+            else:
+                idx = np.arange(self.model.n_kernels_)
+            self.points = self.model.positions_[idx]
+            self.directions = self.model.directions_[idx]
+            self.weights = w
+            self.target = widened(self.scene, self.model)
+        else:
+            msg = f"Unknown scoring method {method!r}; valid methods are 'centres' and 'samples'."
+            raise InputError(msg)
+        # Shuffled, so that any prefix is a random subset (see ``max_points``).
+        perm = rng.permutation(len(self.points))
+        self.points, self.directions = self.points[perm], self.directions[perm]
+        self.weights = self.weights[perm]
+
+    def log_q(
+        self,
+        poses: np.ndarray,
+        *,
+        density: OrientedPointDensity | None = None,
+        max_points: int | None = None,
+    ) -> np.ndarray:
+        """log q(x) for each model-to-scene pose.
+
+        Parameters
+        ----------
+        poses : ndarray of shape (k, 4, 4)
+            Model-to-scene rigid transforms.
+        density : OrientedPointDensity, optional
+            Evaluate against this scene density instead of ``target``.
+        max_points : int, optional
+            Use only this many of the points (a random subset), for a quick estimate.
+
+        Returns
+        -------
+        ndarray of shape (k,)
+            log q, in log(1 / (m^3 sr)); ``-inf`` where the part overlaps nothing.
+        """
+        t = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        target = self.target if density is None else density
+        m = len(self.points) if max_points is None else min(max_points, len(self.points))
+        pts, dirs, wts = (
+            self.points[:m],
+            self.directions[:m],
+            self.weights[:m] / self.weights[:m].sum(),
+        )
+        moved_p = np.einsum("kij,nj->kni", t[:, :3, :3], pts) + t[:, None, :3, 3]
+        moved_d = np.einsum("kij,nj->kni", t[:, :3, :3], dirs)
+        logs = target.score_samples(moved_p.reshape(-1, 3), moved_d.reshape(-1, 3)).reshape(
+            len(t), m
+        )
+        top = logs.max(axis=1)
+        finite = np.isfinite(top)
+        out = np.full(len(t), -np.inf)
+        if finite.any():
+            shifted = np.exp(logs[finite] - top[finite, None]) @ wts
+            out[finite] = top[finite] + np.log(shifted)
+        return out
+
+
+def widened(scene: OrientedPointDensity, model: OrientedPointDensity) -> OrientedPointDensity:
+    """``scene`` refitted with bandwidths sqrt(h_s^2 + h_m^2), sqrt(sigma_s^2 + sigma_m^2)."""
+    h = math.hypot(scene.position_bandwidth, model.position_bandwidth)
+    sigma = min(math.hypot(scene.orientation_bandwidth, model.orientation_bandwidth), math.pi)
+    return OrientedPointDensity(
+        h, sigma, kernel=scene.kernel, symmetry=scene.symmetry, cutoff=scene.cutoff
+    ).fit(scene.positions_, scene.directions_, scene.weights_)
+
+
+@dataclass(frozen=True)
+class AlignmentOptions:
+    """Settings of :func:`align`; the defaults suit objects of 5-50 cm.
+
+    Attributes
+    ----------
+    n_samples : int
+        Points of the model used by the Monte Carlo pose density (Eq. 4).
+    feature_step : float or None, metres
+        Distance step of the point-pair features and voxel size of their sampling; default
+        ``max(diameter / 20, 1.5 mm)`` of the model.
+    angle_step : float, radians
+        Angle step of the point-pair features.
+    n_references : int
+        Scene reference points that vote.
+    votes_kept : int
+        Hypotheses kept per reference point.
+    n_refine : int
+        Distinct hypotheses refined by ICP.
+    icp_iterations : int
+    n_modes : int
+        Distinct refined poses returned.
+    coarse_points : int
+        Model points used to rank the raw hypotheses.
+    """
+
+    n_samples: int = 1000
+    feature_step: float | None = None
+    angle_step: float = math.radians(12.0)
+    n_references: int = 200
+    votes_kept: int = 3
+    n_refine: int = 12
+    icp_iterations: int = 25
+    n_modes: int = 6
+    coarse_points: int = 150
+
+
+@dataclass(frozen=True, eq=False)
+class AlignmentResult:
+    """Modes of the pose density of a model in a scene.
+
+    Attributes
+    ----------
+    poses : ndarray of shape (k, 4, 4)
+        Distinct refined model-to-scene poses, best first.
+    log_q : ndarray of shape (k,)
+        Monte Carlo log q(x) of each pose (Eq. 6).
+    weights : ndarray of shape (k,)
+        q normalised over the returned poses: the poses as weighted samples of the modes.
+    n_hypotheses : int
+        Pose hypotheses the point-pair votes produced.
+    """
+
+    poses: np.ndarray
+    log_q: np.ndarray
+    weights: np.ndarray
+    n_hypotheses: int
+    scorer: PoseScorer = field(repr=False)
+
+    @property
+    def best_pose(self) -> np.ndarray:
+        """The pose of highest q, (4, 4)."""
+        return self.poses[0]
+
+    @property
+    def best_score(self) -> float:
+        """log q of the best pose."""
+        return float(self.log_q[0])
+
+    @property
+    def scores(self) -> np.ndarray:
+        """Alias of ``log_q``."""
+        return self.log_q
+
+
+def _rms_radius(points: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((points - points.mean(0)) ** 2, axis=1))))
+
+
+def _distinct(
+    poses: np.ndarray, order: np.ndarray, pos_tol: float, ang_tol: float, k: int
+) -> list[int]:
+    """Greedy non-maximum suppression of poses in the given order."""
+    kept: list[int] = []
+    for i in order:
+        ok = True
+        for j in kept:
+            if np.linalg.norm(poses[i, :3, 3] - poses[j, :3, 3]) < pos_tol:
+                rel = poses[i, :3, :3].T @ poses[j, :3, :3]
+                angle = math.acos(max(-1.0, min(1.0, (np.trace(rel) - 1.0) / 2.0)))
+                if angle < ang_tol:
+                    ok = False
+                    break
+        if ok:
+            kept.append(int(i))
+            if len(kept) == k:
+                break
+    return kept
+
+
+def refine_icp(
+    pose: np.ndarray,
+    model_points: np.ndarray,
+    model_directions: np.ndarray,
+    scene_tree: cKDTree,
+    scene_points: np.ndarray,
+    scene_directions: np.ndarray,
+    *,
+    axial: bool,
+    start_distance: float,
+    end_distance: float,
+    iterations: int,
+) -> np.ndarray:
+    """Robust ICP from ``pose``: point-to-plane (directed normals) or point-to-line (axial edges).
+
+    Correspondences are nearest scene points within a distance that shrinks geometrically
+    from ``start_distance`` to ``end_distance`` (metres), with directions within 45 degrees;
+    each Gauss-Newton step solves the 6x6 normal equations with Huber weights.
+
+    Returns
+    -------
+    ndarray of shape (4, 4)
+        The refined model-to-scene pose.
+    """
+    R = pose[:3, :3].copy()
+    t = pose[:3, 3].copy()
+    cos_max = math.cos(math.radians(45.0))
+    ratio = (end_distance / start_distance) ** (1.0 / max(iterations - 1, 1))
+    eye = np.eye(3)
+    for it in range(iterations):
+        limit = start_distance * ratio**it
+        mp = model_points @ R.T + t
+        md = model_directions @ R.T
+        dist, idx = scene_tree.query(mp, distance_upper_bound=limit)
+        ok = np.isfinite(dist)
+        if ok.sum() < 6:
+            break
+        idx = idx[ok]
+        p, d = mp[ok], md[ok]
+        s, n = scene_points[idx], scene_directions[idx]
+        dots = np.einsum("ij,ij->i", d, n)
+        ok2 = (np.abs(dots) if axial else dots) > cos_max
+        if ok2.sum() < 6:
+            break
+        p, s, n = p[ok2], s[ok2], n[ok2]
+        outer = n[:, :, None] * n[:, None, :]
+        # Point-to-plane for normals; point-to-line for edges; a little point-to-point keeps
+        # the system well posed on planes and lines.
+        W = (outer + 0.02 * eye) if not axial else (eye - 0.98 * outer)
+        r = p - s
+        res = np.sqrt(np.einsum("ni,nij,nj->n", r, W, r))
+        huber = np.minimum(1.0, (0.5 * limit) / np.maximum(res, 1e-12))
+        W = W * huber[:, None, None]
+        J = np.zeros((len(p), 3, 6))
+        J[:, 0, 1], J[:, 0, 2] = p[:, 2], -p[:, 1]
+        J[:, 1, 0], J[:, 1, 2] = -p[:, 2], p[:, 0]
+        J[:, 2, 0], J[:, 2, 1] = p[:, 1], -p[:, 0]
+        J[:, :, 3:] = eye
+        JW = np.einsum("nki,nkj->nij", J, W)
+        H = np.einsum("nij,njk->ik", JW, J)
+        g = np.einsum("nij,nj->i", JW, r)
+        try:
+            delta = -np.linalg.solve(H + 1e-12 * np.eye(6), g)
+        except np.linalg.LinAlgError:
+            break
+        dR = geometry.matrix_from_rotvec(delta[:3])
+        R = dR @ R
+        t = dR @ t + delta[3:]
+        if np.linalg.norm(delta[:3]) < 1e-7 and np.linalg.norm(delta[3:]) < 1e-7:
+            break
+    u, _, vt = np.linalg.svd(R)
+    out = np.eye(4)
+    out[:3, :3] = u @ vt
+    out[:3, 3] = t
+    return out
+
+
+def align(
+    model: OrientedPointDensity,
+    scene: OrientedPointDensity,
+    *,
+    rng: np.random.Generator,
+    options: AlignmentOptions | None = None,
+) -> AlignmentResult:
+    """Find the modes of the pose density of ``model`` in ``scene``.
+
+    Parameters
+    ----------
+    model : OrientedPointDensity
+        The part's (or object model's) visual density, model frame.
+    scene : OrientedPointDensity
+        The object's (or observed scene's) visual density, scene frame. May be a partial
+        view, include clutter, or be much larger than the model.
+    rng : numpy.random.Generator
+    options : AlignmentOptions, optional
+
+    Returns
+    -------
+    AlignmentResult
+        Distinct poses (model frame -> scene frame) best first, with their log q.
+    """
+    opts = options or AlignmentOptions()
+    model, scene = _check_pair(model, scene)
+    axial = Symmetry.parse(model.symmetry) is Symmetry.AXIAL
+    scorer = PoseScorer(model, scene, n_samples=opts.n_samples, rng=rng)
+    mp, md = model.positions_, model.directions_
+    sp, sd = scene.positions_, scene.directions_
+    diameter = 2.0 * float(np.max(np.linalg.norm(mp - mp.mean(0), axis=1)))
+    step = opts.feature_step or max(diameter / 20.0, 0.0015)
+    features = ppf.ModelFeatures.build(
+        mp, md, step=step, angle_step=opts.angle_step, axial=axial, rng=rng
+    )
+    hypotheses, votes = features.vote(
+        sp, sd, n_references=opts.n_references, keep=opts.votes_kept, rng=rng
+    )
+    if len(hypotheses) == 0:
+        hypotheses = np.eye(4)[None]
+        votes = np.zeros(1)
+    # Score every hypothesis against a density widened to the features' resolution.
+    wide = OrientedPointDensity(
+        math.hypot(max(scene.position_bandwidth, step), model.position_bandwidth),
+        min(
+            math.hypot(
+                max(scene.orientation_bandwidth, opts.angle_step * 1.5), model.orientation_bandwidth
+            ),
+            math.pi,
+        ),
+        kernel=scene.kernel,
+        symmetry=scene.symmetry,
+        cutoff=2.5,  # a rough ranking; a short cutoff keeps it cheap
+    ).fit(sp, sd, scene.weights_)
+    coarse = scorer.log_q(hypotheses, density=wide, max_points=opts.coarse_points)
+    order = np.lexsort((-votes, -coarse))
+    picked = _distinct(hypotheses, order, step, opts.angle_step, opts.n_refine)
+    # ICP on a subsample of the model, against the scene's kernel centres.
+    n_icp = min(len(mp), 600)
+    sub = rng.choice(len(mp), size=n_icp, replace=False) if len(mp) > n_icp else np.arange(len(mp))
+    tree = cKDTree(sp)
+    end = max(2.0 * scene.position_bandwidth, step / 3.0)
+    refined = np.array(
+        [
+            refine_icp(
+                hypotheses[i],
+                mp[sub],
+                md[sub],
+                tree,
+                sp,
+                sd,
+                axial=axial,
+                start_distance=2.0 * step,
+                end_distance=end,
+                iterations=opts.icp_iterations,
+            )
+            for i in picked
+        ]
+    )
+    log_q = scorer.log_q(refined)
+    order = np.argsort(-log_q, kind="stable")
+    keep = _distinct(refined, order, step / 2.0, math.radians(4.0), opts.n_modes)
+    poses, log_q = refined[keep], log_q[keep]
+    finite = np.isfinite(log_q)
+    weights = np.zeros(len(log_q))
+    if finite.any():
+        weights[finite] = np.exp(log_q[finite] - log_q[finite].max())
+        weights /= weights.sum()
+    return AlignmentResult(
+        poses=poses, log_q=log_q, weights=weights, n_hypotheses=len(hypotheses), scorer=scorer
+    )
+
+
+def powered_pose_samples(
+    scorer: PoseScorer,
+    modes: np.ndarray,
+    *,
+    c: float,
+    n_samples: int,
+    rng: np.random.Generator,
+    position_std: float | None = None,
+    rotation_std: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted samples of the density proportional to q(z)^c, drawn around its modes.
+
+    Self-normalised importance sampling: z is drawn from an equal mixture of Gaussians
+    around ``modes`` (in the model frame, rotations about the model's centroid), weighted by
+    ``q(z)^c / proposal(z)``. As c grows the weights concentrate on the best mode (Eq. 7's
+    limit); mass far from every mode is neglected, which at c = 5 is far below Monte Carlo
+    noise.
+
+    Parameters
+    ----------
+    scorer : PoseScorer
+    modes : ndarray of shape (k, 4, 4)
+        Model-to-scene poses, e.g. ``AlignmentResult.poses``.
+    c : float
+        Exponent of Eq. 7 / 12 (> 0).
+    n_samples : int
+    rng : numpy.random.Generator
+    position_std : float, metres, optional
+        Proposal spread; default 1.5 sqrt(3 (h_scene^2 + h_model^2) / c).
+    rotation_std : float, radians, optional
+        Default: min(pi / 4, position_std / RMS radius of the model).
+
+    Returns
+    -------
+    poses : ndarray of shape (n_samples, 4, 4)
+    log_weights : ndarray of shape (n_samples,)
+        log of ``q^c / proposal``, up to a constant (``-inf`` where q = 0).
+    """
+    modes = np.asarray(modes, dtype=np.float64).reshape(-1, 4, 4)
+    if not (c > 0 and math.isfinite(c)):
+        msg = f"Expected the exponent c > 0, got {c!r}."
+        raise InputError(msg)
+    pts = scorer.model.positions_
+    centre = pts.mean(0)
+    # q is roughly Gaussian near a mode, a translation d costing |d|^2 / 3 of squared normal
+    # displacement on average against the combined width h_s^2 + h_p^2; q^c is narrower by
+    # sqrt(c). The proposal is 1.5 times wider than that, as importance sampling wants.
+    h2 = scorer.scene.position_bandwidth**2 + scorer.model.position_bandwidth**2
+    ps = position_std or 1.5 * math.sqrt(3.0 * h2 / c)
+    rs = rotation_std or min(math.pi / 4, ps / max(_rms_radius(pts), 1e-9))
+    k = len(modes)
+    # Defensive mixture: half the draws at the nominal spread, half three times wider, so
+    # the proposal's tails are heavier than the target's and the weights stay bounded.
+    which = rng.integers(0, k, size=n_samples)
+    scale = np.where(rng.random(n_samples) < 0.5, 1.0, _WIDE)
+    omega = rng.normal(size=(n_samples, 3)) * (rs * scale)[:, None]
+    shift = rng.normal(size=(n_samples, 3)) * (ps * scale)[:, None]
+    poses = modes[which] @ _local_transforms(omega, shift, centre)
+    # Proposal density of every draw: the mixture over modes and both spreads.
+    rel = np.einsum("kij,njl->nkil", _invert(modes), poses)  # (n, k, 4, 4) = mode^-1 pose
+    w = geometry.rotvec_from_matrix(rel[..., :3, :3].reshape(-1, 3, 3)).reshape(n_samples, k, 3)
+    rot = rel[..., :3, :3]
+    v = rel[..., :3, 3] - (centre - np.einsum("nkij,j->nki", rot, centre))
+    terms = []
+    for f in (1.0, _WIDE):
+        # Normalised (Gaussian constants included), so weights compare across parts (Eq. 12).
+        log_norm = 1.5 * math.log(2 * math.pi * (f * rs) ** 2) + 1.5 * math.log(
+            2 * math.pi * (f * ps) ** 2
+        )
+        terms.append(
+            -0.5 * (np.sum(w**2, -1) / (f * rs) ** 2 + np.sum(v**2, -1) / (f * ps) ** 2) - log_norm
+        )
+    log_prop_k = np.concatenate(terms, axis=1)  # (n, 2k)
+    top = log_prop_k.max(axis=1)
+    log_prop = top + np.log(np.exp(log_prop_k - top[:, None]).mean(axis=1))
+    log_w = c * scorer.log_q(poses) - log_prop
+    return poses, log_w
+
+
+_WIDE = 3.0  # spread factor of the defensive half of the proposal
+
+
+def _invert(t: np.ndarray) -> np.ndarray:
+    return geometry.invert_transforms(t)
+
+
+def _local_transforms(omega: np.ndarray, shift: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Transforms rotating by ``omega`` about ``centre`` then translating by ``shift``."""
+    R = geometry.matrix_from_rotvec(omega)
+    out = np.tile(np.eye(4), (len(omega), 1, 1))
+    out[:, :3, :3] = R
+    out[:, :3, 3] = centre - R @ centre + shift
+    return out
