@@ -1,0 +1,240 @@
+"""Tests of edgeparts.parts: candidates, h_o, f(p, o), m(p, L), ranking and transfer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from edgeparts import testbed
+from edgeparts.density import OrientedPointDensity, PoseDensity
+from edgeparts.errors import InputError
+from edgeparts.models import ObjectLibrary, ObjectModel
+from edgeparts.parts import (
+    Rejection,
+    cut_part,
+    generality,
+    generate_candidates,
+    part_generality,
+    rank_parts,
+    transfer,
+    transferred_grasp_density,
+)
+from edgeparts.synthetic import surface_grasps
+
+VISUAL = (0.003, 0.25)
+
+
+def handle_point(body: str) -> np.ndarray:
+    """Where grasps on the handle of ``body`` are centred (see edgeparts.testbed)."""
+    reach = testbed.HANDLE_MAJOR + testbed.HANDLE_MINOR + 0.02
+    return testbed._handle_centre(body) + np.array([reach, 0.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def library():
+    return testbed.handle_library(
+        rng=np.random.default_rng(0), n_points=1200, n_grasps=160, visual_bandwidth=VISUAL
+    )
+
+
+def test_cut_part_keeps_what_is_inside_the_sphere(library):
+    cyl = library["cylinder"]
+    centre = handle_point("cylinder")
+    part = cut_part(cyl, centre, 0.05)
+    assert np.all(np.linalg.norm(part.visual.positions_ - centre, axis=1) <= 0.05)
+    assert np.all(np.linalg.norm(part.grasps.positions_ - centre, axis=1) <= 0.05)
+    inside = np.linalg.norm(cyl.visual.positions_ - centre, axis=1) <= 0.05
+    assert part.n_points == inside.sum()
+    assert part.visual.get_params() == cyl.visual.get_params()
+    assert cut_part(cyl, centre, 0.001) in (Rejection.NO_GRASPS, Rejection.TOO_FEW_POINTS)
+    assert cut_part(cyl, [1.0, 1.0, 1.0], 0.05) is Rejection.NO_GRASPS
+    assert cut_part(cyl, centre, 0.03, min_points=10_000) is Rejection.TOO_FEW_POINTS
+
+
+def test_candidates_follow_sec_iv_a_and_count_rejections(library):
+    specs, rejected = generate_candidates(library, 40, rng=np.random.default_rng(1))
+    assert len(specs) == 40
+    for spec in specs:
+        model = library[spec.source]
+        assert 0 < spec.radius <= model.diameter
+        part = cut_part(model, spec.centre, spec.radius)
+        assert not isinstance(part, Rejection)
+    again, _ = generate_candidates(library, 40, rng=np.random.default_rng(1))
+    assert again == specs
+    assert sum(rejected.values()) >= 0
+    deduped, rej2 = generate_candidates(library, 40, rng=np.random.default_rng(1), dedupe=0.5)
+    assert len(deduped) == 40
+    assert rej2[Rejection.DUPLICATE] > 0
+    with pytest.raises(InputError, match="too few visual points"):
+        generate_candidates(
+            library, 5, rng=np.random.default_rng(2), min_points=100_000, max_draws=30
+        )
+
+
+def test_generality_of_a_handle_part_peaks_at_an_interior_radius(library):
+    # Paper Fig. 11: a part cut around a handle grasp of the cylinder, scored on the box,
+    # which shares only the handle. Too small misses the handle, too large drags in the
+    # body (which the box does not have): the best radius lies inside the range.
+    cyl, box = library["cylinder"], library["box"]
+    radii = [0.035, 0.05, 0.08, 0.15]
+    values = []
+    for r in radii:
+        part = cut_part(cyl, handle_point("cylinder"), r, min_points=5)
+        assert not isinstance(part, Rejection)
+        values.append(
+            generality(part, box, rng=np.random.default_rng(3), n_samples=2000).coefficient
+        )
+    best = int(np.argmax(values))
+    assert 0 < best < len(radii) - 1, values
+    assert values[best] > values[0] + 0.1
+    assert values[best] > values[-1] + 0.1
+
+
+def test_whole_asymmetric_object_predicts_itself():
+    # Self-consistency: a part equal to the whole object, on that object. The paper's c = 5
+    # keeps the heavy 6-D tails of q^c (partial overlaps of slightly moved copies), which
+    # blur h_o; with c = 20 the integral of Eq. 7 concentrates on the one true alignment.
+    rng = np.random.default_rng(4)
+    p, n = testbed.asymmetric_blob(1500, rng)
+    gp, gq = surface_grasps(*testbed.asymmetric_blob(300, rng), rng)
+    model = ObjectModel(
+        "blob",
+        OrientedPointDensity(0.002, 0.2, symmetry="directed").fit(p, n),
+        PoseDensity(0.005, 0.3).fit(gp, gq),
+    )
+    part = cut_part(model, np.zeros(3), 1.0)
+    est = generality(part, model, c=20.0, rng=np.random.default_rng(5), n_samples=4000)
+    assert est.coefficient >= 0.9
+    assert est.stderr < 0.02
+    low = generality(part, model, c=5.0, rng=np.random.default_rng(5), n_samples=4000)
+    assert low.coefficient < est.coefficient
+
+
+def test_transferred_density_is_normalised_and_on_the_target(library):
+    part = cut_part(library["cylinder"], handle_point("cylinder"), 0.05)
+    result = transferred_grasp_density(part, library["box"].visual, rng=np.random.default_rng(6))
+    h = result.density
+    assert isinstance(h, PoseDensity)
+    assert h.total_weight_ == pytest.approx(1.0)
+    assert result.poses.shape == (64, 4, 4)
+    # The mass of h_o sits at the box's handle.
+    w = h.weights_ / h.total_weight_
+    d = np.linalg.norm(h.positions_ - handle_point("box"), axis=1)
+    assert w @ (d < 0.06) > 0.6
+
+
+def test_part_generality_averages_other_objects(library):
+    part = cut_part(library["cylinder"], handle_point("cylinder"), 0.05)
+    value, err, per = part_generality(part, library, rng=np.random.default_rng(7), n_samples=1000)
+    assert set(per) == {"box", "sphere"}
+    assert value == pytest.approx(np.mean([v for v, _ in per.values()]))
+    assert err == pytest.approx(np.sqrt(sum(e**2 for _, e in per.values())) / 2)
+    with pytest.raises(InputError, match="other than the part's source"):
+        part_generality(part, ObjectLibrary([library["cylinder"]]), rng=np.random.default_rng(7))
+
+
+@pytest.fixture(scope="module")
+def ranking(library):
+    return rank_parts(library, n_parts=30, keep=3, seed=11, n_samples=1500, progress=None)
+
+
+def test_top_ranked_part_is_the_shared_handle(ranking):
+    dictionary, report = ranking
+    assert len(report.ranked) == 30
+    assert [rp.generality for rp in report.ranked] == sorted(
+        (rp.generality for rp in report.ranked), reverse=True
+    )
+    top = dictionary.parts[0].part
+    # Its sphere is centred on a handle grasp and is about the handle's size.
+    assert np.linalg.norm(top.centre - handle_point(top.source)) < 0.03
+    assert top.radius < 0.09
+    assert dictionary.parts[0].generality > report.ranked[-1].generality + 0.2
+
+
+def test_transfer_to_a_new_object_lands_on_its_handle(ranking):
+    from edgeparts.models import PartDictionary
+
+    dictionary, _ = ranking
+    p, n = testbed.handled_object("cone", 1200, np.random.default_rng(12))
+    visual = OrientedPointDensity(*VISUAL, symmetry="directed").fit(p, n)
+    # K = 1, the best part alone (Eq. 12 reduces to Eq. 7).
+    best = PartDictionary(dictionary.parts[:1], c=dictionary.c)
+    grasps = transfer(best, visual, n_grasps=200, rng=np.random.default_rng(13))
+    near = np.linalg.norm(grasps.positions - handle_point("cone"), axis=1) < 0.04
+    assert near.mean() > 0.7
+    # K = 3: every part contributes where it fits, weighted by its resemblance (Eq. 12).
+    grasps = transfer(dictionary, visual, n_grasps=200, rng=np.random.default_rng(13))
+    assert grasps.positions.shape == (200, 3)
+    assert grasps.quaternions.shape == (200, 4)
+    assert grasps.part.shape == (200,)
+    assert set(np.unique(grasps.part)) <= set(range(len(dictionary.parts)))
+    assert np.all(np.isfinite(grasps.log_density))
+    assert grasps.part_weights.shape == (3,)
+    assert grasps.part_weights.sum() == pytest.approx(1.0)
+
+
+def test_ranking_resumes_after_an_interruption(library, tmp_path):
+    small = ObjectLibrary([library["cylinder"], library["box"]])
+    kwargs = {"n_parts": 4, "keep": 2, "seed": 3, "n_samples": 500, "progress": None}
+    reference, _ = rank_parts(small, **kwargs)
+    seen = []
+
+    def stop_after_two(index, result):
+        seen.append(index)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        rank_parts(small, checkpoint=tmp_path / "ck", on_part=stop_after_two, **kwargs)
+    resumed, report = rank_parts(small, checkpoint=tmp_path / "ck", **kwargs)
+    assert report.resumed == 2
+    assert [rp.index for rp in resumed.parts] == [rp.index for rp in reference.parts]
+    assert [rp.generality for rp in resumed.parts] == [rp.generality for rp in reference.parts]
+
+
+def test_ranking_on_a_dask_cluster_matches_one_process(library):
+    distributed = pytest.importorskip("distributed")
+    small = ObjectLibrary([library["cylinder"], library["box"]])
+    kwargs = {"n_parts": 3, "keep": 3, "seed": 5, "n_samples": 400, "progress": None}
+    serial, _ = rank_parts(small, **kwargs)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        remote, _ = rank_parts(small, scheduler=cluster.scheduler_address, **kwargs)
+    assert [rp.index for rp in remote.parts] == [rp.index for rp in serial.parts]
+    assert [rp.generality for rp in remote.parts] == [rp.generality for rp in serial.parts]
+    assert [rp.stderr for rp in remote.parts] == [rp.stderr for rp in serial.parts]
+
+
+def test_bad_libraries_and_parameters_raise(library):
+    with pytest.raises(InputError, match="empty"):
+        rank_parts(ObjectLibrary([]), n_parts=2, keep=1, progress=None)
+    no_grasps = ObjectModel("bare", library["box"].visual)
+    with pytest.raises(InputError, match="no successful grasps"):
+        rank_parts(
+            ObjectLibrary([library["cylinder"], no_grasps]), n_parts=2, keep=1, progress=None
+        )
+    axial = ObjectModel(
+        "edges",
+        OrientedPointDensity(*VISUAL, symmetry="axial").fit(
+            library["box"].visual.positions_, library["box"].visual.directions_
+        ),
+        library["box"].grasps,
+    )
+    with pytest.raises(InputError, match=r"kernel|symmetry"):
+        rank_parts(ObjectLibrary([library["cylinder"], axial]), n_parts=2, keep=1, progress=None)
+    with pytest.raises(InputError, match="keep"):
+        rank_parts(library, n_parts=2, keep=5, progress=None)
+    with pytest.raises(InputError, match="exponent c"):
+        rank_parts(library, n_parts=2, keep=1, c=0.0, progress=None)
+    with pytest.raises(InputError, match="number of grasps"):
+        transfer(
+            ranking_stub(library), library["box"].visual, n_grasps=0, rng=np.random.default_rng(0)
+        )
+
+
+def ranking_stub(library):
+    from edgeparts.models import PartDictionary, RankedPart
+
+    part = cut_part(library["cylinder"], handle_point("cylinder"), 0.05)
+    return PartDictionary([RankedPart(part, 0.5, 0.01, {"box": (0.5, 0.01)}, 0)], c=5.0)

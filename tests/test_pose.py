@@ -1,0 +1,163 @@
+"""Tests of edgeparts.pose (pose density and alignment) and edgeparts.ppf."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from edgeparts import geometry, ppf
+from edgeparts.density import OrientedPointDensity
+from edgeparts.errors import InputError
+from edgeparts.pose import PoseScorer, align, powered_pose_samples
+from edgeparts.synthetic import perturb, sample_bracket, sample_mug
+
+
+def random_pose(rng):
+    return geometry.transform_from_pq(
+        rng.uniform(-0.3, 0.3, (1, 3)), geometry.random_quaternions(1, rng)
+    )[0]
+
+
+def errors(est, true, points):
+    add = np.mean(
+        np.linalg.norm(
+            (points @ est[:3, :3].T + est[:3, 3]) - (points @ true[:3, :3].T + true[:3, 3]), axis=1
+        )
+    )
+    rel = est[:3, :3].T @ true[:3, :3]
+    return add, math.degrees(math.acos(np.clip((np.trace(rel) - 1) / 2, -1, 1)))
+
+
+def scene_of(sampler, rng, symmetry="directed", n_model=1500, n_scene=2500):
+    mp, mn = sampler(n_model, rng)
+    true = random_pose(rng)
+    sp, sn = geometry.transform_oriented_points(true, *sampler(n_scene, rng))
+    sp, sn = perturb(sp, sn, rng, position_noise=0.001, angle_noise=0.09)
+    model = OrientedPointDensity(0.004, 0.3, symmetry=symmetry).fit(mp, mn)
+    scene = OrientedPointDensity(0.004, 0.3, symmetry=symmetry).fit(sp, sn)
+    return model, scene, true
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_alignment_recovers_a_known_pose_of_an_asymmetric_object(seed):
+    rng = np.random.default_rng(seed)
+    model, scene, true = scene_of(sample_bracket, rng)
+    result = align(model, scene, rng=rng)
+    add, rot = errors(result.best_pose, true, model.positions_)
+    assert add < 0.002
+    assert rot < 2.0
+    assert result.poses.shape[1:] == (4, 4)
+    assert result.log_q.shape == (len(result.poses),)
+    assert np.all(np.diff(result.log_q) <= 0)
+    assert result.weights.sum() == pytest.approx(1.0)
+
+
+def test_the_handle_decides_the_roll_of_a_mug():
+    rng = np.random.default_rng(2)
+    model, scene, true = scene_of(sample_mug, rng)
+    add, rot = errors(align(model, scene, rng=rng).best_pose, true, model.positions_)
+    assert add < 0.002
+    assert rot < 2.0
+
+
+def test_edges_with_axial_directions_align_too():
+    rng = np.random.default_rng(3)
+    model, scene, true = scene_of(sample_bracket, rng, symmetry="axial")
+    add, rot = errors(align(model, scene, rng=rng).best_pose, true, model.positions_)
+    assert add < 0.003
+    assert rot < 3.0
+
+
+def test_a_small_part_finds_its_place_in_a_large_object():
+    rng = np.random.default_rng(4)
+    p, n = sample_bracket(3000, rng)
+    obj = OrientedPointDensity(0.004, 0.3, symmetry="directed").fit(p, n)
+    # The boss (the cylinder on the top face) and a little of the face around it.
+    mask = np.linalg.norm(p - [0.03, 0.012, 0.03], axis=1) < 0.03
+    part = obj.subset(mask)
+    true = random_pose(rng)
+    moved = obj.transformed(true)
+    add, _ = errors(align(part, moved, rng=rng).best_pose, true, part.positions_)
+    assert add < 0.003
+
+
+def test_alignment_is_deterministic_for_a_seed():
+    model, scene, _ = scene_of(sample_bracket, np.random.default_rng(5), n_model=800, n_scene=1000)
+    a = align(model, scene, rng=np.random.default_rng(9))
+    b = align(model, scene, rng=np.random.default_rng(9))
+    np.testing.assert_array_equal(a.poses, b.poses)
+    np.testing.assert_array_equal(a.log_q, b.log_q)
+
+
+def test_centres_and_samples_estimate_the_same_pose_density():
+    # Both estimate Eq. 6; the Rao-Blackwellised one has no kernel noise. With 40000 samples
+    # the literal Monte Carlo has a relative standard error near 1%.
+    rng = np.random.default_rng(6)
+    p, n = sample_bracket(1500, rng)
+    dens = OrientedPointDensity(0.004, 0.3, symmetry="directed").fit(p, n)
+    shift = np.eye(4)
+    shift[0, 3] = 0.003
+    poses = np.stack([np.eye(4), shift])
+    centres = PoseScorer(dens, dens, n_samples=1500, rng=rng).log_q(poses)
+    samples = PoseScorer(dens, dens, n_samples=40_000, rng=rng, method="samples").log_q(poses)
+    np.testing.assert_allclose(samples, centres, atol=0.05)
+    assert centres[0] > centres[1]
+
+
+def test_pose_density_is_invariant_to_moving_the_scene():
+    rng = np.random.default_rng(7)
+    p, n = sample_bracket(800, rng)
+    dens = OrientedPointDensity(0.004, 0.3, symmetry="directed").fit(p, n)
+    T = random_pose(rng)
+    poses = np.stack([np.eye(4), random_pose(rng)])
+    base = PoseScorer(dens, dens, rng=np.random.default_rng(1)).log_q(poses)
+    moved = PoseScorer(dens, dens.transformed(T), rng=np.random.default_rng(1)).log_q(T @ poses)
+    np.testing.assert_allclose(moved, base, rtol=1e-9)
+
+
+def test_powered_samples_concentrate_as_c_grows():
+    rng = np.random.default_rng(8)
+    model, scene, _ = scene_of(sample_bracket, rng, n_model=800, n_scene=1200)
+    result = align(model, scene, rng=rng)
+    spreads = []
+    for c in (1.0, 50.0):
+        poses, log_w = powered_pose_samples(
+            result.scorer, result.poses[:1], c=c, n_samples=256, rng=rng
+        )
+        w = np.exp(log_w - log_w.max())
+        w /= w.sum()
+        spreads.append(w @ np.linalg.norm(poses[:, :3, 3] - result.best_pose[:3, 3], axis=1))
+    assert spreads[1] < spreads[0]
+    with pytest.raises(InputError, match="exponent c"):
+        powered_pose_samples(result.scorer, result.poses, c=0.0, n_samples=4, rng=rng)
+
+
+def test_rotations_to_x_and_voxel_sampling():
+    rng = np.random.default_rng(9)
+    n = geometry.random_directions(500, rng)
+    n[0] = [-1.0, 0.0, 0.0]
+    R = ppf.rotations_to_x(n)
+    np.testing.assert_allclose(
+        np.einsum("kij,kj->ki", R, n), np.tile([1.0, 0, 0], (500, 1)), atol=1e-12
+    )
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    p = rng.uniform(0, 0.1, (2000, 3))
+    idx = ppf.voxel_sample(p, n.repeat(4, axis=0), 0.02, axial=False, rng=rng)
+    assert len(np.unique(idx)) == len(idx) <= 2000
+
+
+def test_bad_input():
+    rng = np.random.default_rng(10)
+    p, n = sample_bracket(200, rng)
+    a = OrientedPointDensity(0.004, 0.3, symmetry="directed").fit(p, n)
+    b = OrientedPointDensity(0.004, 0.3, symmetry="axial").fit(p, n)
+    with pytest.raises(InputError, match="surface normals and edges do not mix"):
+        align(a, b, rng=rng)
+    with pytest.raises(InputError, match="fitted OrientedPointDensity"):
+        align(OrientedPointDensity(0.004, 0.3), a, rng=rng)
+    with pytest.raises(InputError, match="n_samples"):
+        PoseScorer(a, a, n_samples=0, rng=rng)
+    with pytest.raises(InputError, match="Unknown scoring method"):
+        PoseScorer(a, a, rng=rng, method="max")
