@@ -538,21 +538,6 @@ def _plain_json(value: Mapping[str, Any], what: str) -> dict[str, Any]:
     return plain
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
-    try:
-        with open(temporary, "x", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(temporary, path)
-    except OSError as err:
-        with contextlib.suppress(OSError):
-            temporary.unlink()
-        msg = f"Cannot write {path}: {err.strerror or err}."
-        raise InputError(msg) from err
-
-
 class ResultStore:
     """A checkpoint directory of finished task results, one ``.npz`` file per task.
 
@@ -598,7 +583,9 @@ class ResultStore:
             msg = f"Cannot create the result directory {self._directory}: {err.strerror or err}."
             raise InputError(msg) from err
         header = {"schema": STORE_SCHEMA, "version": 1, "key": self._key}
-        _write_text_atomic(manifest, json.dumps(header, indent=2, sort_keys=True) + "\n")
+        from edgeparts.io.files import write_text_atomic  # lazy: keeps this module light
+
+        write_text_atomic(manifest, json.dumps(header, indent=2, sort_keys=True) + "\n")
 
     @property
     def directory(self) -> Path:
