@@ -1,0 +1,680 @@
+"""Synthetic observation scenes for pose-estimation tests and benchmarks.
+
+A *scene* is what a sensor would return when it looks at one of the analytic objects of
+:mod:`edgeparts.synthetic` (the mug or the bracket) under a random, known pose:
+
+- ``"full"``: the whole object surface (as if fused from many views);
+- ``"partial"``: the part of the surface one camera sees (:func:`random_camera`,
+  :func:`visible_points`), under a random full rotation;
+- ``"partial+table"``: the object standing upright on a 300 x 300 mm table top, seen by one
+  camera; the visible part of the table is kept as clutter.
+
+Every scene is subsampled to a fixed number of points and receives Gaussian position and
+normal noise (:func:`edgeparts.synthetic.perturb`). The true pose ``object2world`` maps the
+object frame of :func:`sample_object` onto the scene, so :func:`add_distance` and
+:func:`rotation_error` measure how far an estimate is from the truth.
+
+Visibility is a point z-buffer, which is only as good as the sampling is dense: sample the
+surface densely (50-100k points on the mug, or more precisely several points per pixel
+footprint, see :func:`visible_points`), compute visibility, then subsample.
+:func:`make_scene` does exactly this.
+
+Frames follow docs/frames.md: a transform ``a2b`` maps points from frame a to frame b; the
+world has z up; cameras use the OpenCV optical frame (z forward, x right, y down). All
+lengths are metres and all angles radians.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from edgeparts import geometry
+from edgeparts.errors import InputError
+from edgeparts.synthetic import perturb, sample_bracket, sample_mug
+
+__all__ = [
+    "Scene",
+    "SceneObject",
+    "SceneSetting",
+    "add_distance",
+    "make_scene",
+    "random_camera",
+    "rotation_error",
+    "sample_object",
+    "sample_table",
+    "visible_points",
+]
+
+FloatArray = NDArray[np.float64]
+
+# The mug of sample_mug (its default geometry, passed explicitly), metres.
+_RO, _RI, _H, _B, _R_HANDLE, _R_TUBE = 0.040, 0.037, 0.100, 0.003, 0.025, 0.006
+_MUG = {
+    "outer_radius": _RO,
+    "inner_radius": _RI,
+    "height": _H,
+    "bottom": _B,
+    "handle_major_radius": _R_HANDLE,
+    "handle_minor_radius": _R_TUBE,
+}
+_MUG_AREA = (
+    2 * math.pi * _RO * _H  # outer wall
+    + 2 * math.pi * _RI * (_H - _B)  # inner wall
+    + math.pi * (_RO**2 - _RI**2)  # rim
+    + math.pi * _RO**2  # outer bottom
+    + math.pi * _RI**2  # inner bottom
+    + 2 * math.pi**2 * _R_HANDLE * _R_TUBE  # half-torus handle
+)  # m^2, about 0.0631
+# The bracket of sample_bracket: box faces (the disks under the cylinders and the
+# cylinders' free caps cancel) plus the lateral surfaces of the boss and the pin.
+_BRACKET_AREA = (
+    2 * (0.100 * 0.060 + 0.100 * 0.030 + 0.060 * 0.030)
+    + 2 * math.pi * 0.010 * 0.040
+    + 2 * math.pi * 0.006 * 0.025
+)  # m^2, about 0.0251
+
+_TABLE_SIZE = 0.300  # metres
+_TRANSLATION_RANGE = 0.300  # metres, per axis, uniform in [-r, r]
+_CAMERA_DISTANCE = 0.600  # metres
+_DEFAULT_ELEVATION = (math.radians(20.0), math.radians(70.0))
+_PIXEL_SIZE = 0.003  # radians: 1.8 mm at 0.6 m
+_DEPTH_TOLERANCE = 0.002  # metres
+_POINTS_PER_PIXEL = 6.0  # dense sampling: expected samples per pixel footprint (fronto-parallel)
+_MIN_HANDLE_FRACTION = 0.03  # of the visible mug points
+_MAX_CAMERA_DRAWS = 1000
+_MAX_SLOPE = math.tan(math.radians(85.0))  # cap of the slope-scaled depth bias
+_MAX_FIELD_OF_VIEW = math.tan(math.radians(80.0))  # |x/z| and |y/z| beyond this: off the image
+
+
+class SceneObject(enum.StrEnum):
+    """The analytic objects a scene can show (see :mod:`edgeparts.synthetic`)."""
+
+    MUG = "mug"
+    BRACKET = "bracket"
+
+    @classmethod
+    def parse(cls, value: object) -> SceneObject:
+        """Return the object named by ``value`` (an instance or its string value)."""
+        try:
+            return cls(str(value))
+        except ValueError:
+            valid = ", ".join(repr(m.value) for m in cls)
+            msg = f"Unknown object_name {value!r}; valid objects are {valid}."
+            raise InputError(msg) from None
+
+
+class SceneSetting(enum.StrEnum):
+    """How much of the object a scene shows, and what else (see the module docstring)."""
+
+    FULL = "full"
+    PARTIAL = "partial"
+    PARTIAL_TABLE = "partial+table"
+
+    @classmethod
+    def parse(cls, value: object) -> SceneSetting:
+        """Return the setting named by ``value`` (an instance or its string value)."""
+        try:
+            return cls(str(value))
+        except ValueError:
+            valid = ", ".join(repr(m.value) for m in cls)
+            msg = f"Unknown setting {value!r}; valid settings are {valid}."
+            raise InputError(msg) from None
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _check_rng(rng: object) -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        msg = (
+            f"Expected rng to be a numpy.random.Generator, got {type(rng).__name__}; "
+            "create one with np.random.default_rng(seed)."
+        )
+        raise InputError(msg)
+    return rng
+
+
+def _check_count(name: str, n: object) -> int:
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or int(n) < 1:
+        msg = f"Expected {name} to be a positive integer, got {n!r}."
+        raise InputError(msg)
+    return int(n)
+
+
+def _check_scalar(name: str, value: object, unit: str, *, allow_zero: bool = False) -> float:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        number = float("nan")
+    ok = number >= 0.0 if allow_zero else number > 0.0
+    if not (math.isfinite(number) and ok):
+        valid = "a finite number >= 0" if allow_zero else "a finite number > 0"
+        msg = f"Expected {name} to be {valid} ({unit}), got {value!r}."
+        raise InputError(msg)
+    return number
+
+
+def _check_transform(name: str, a2b: object) -> FloatArray:
+    try:
+        arr = np.asarray(a2b, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        msg = f"Expected {name} to be a numeric (4, 4) array, got {type(a2b).__name__}."
+        raise InputError(msg) from err
+    if arr.shape != (4, 4):
+        msg = f"Expected {name} with shape (4, 4), got {np.shape(arr)}."
+        raise InputError(msg)
+    return geometry.check_transforms(arr[None], name=name)[0]
+
+
+def _translation(t: ArrayLike) -> FloatArray:
+    out = np.eye(4)
+    out[:3, 3] = t
+    return out
+
+
+def _yaw(angle: float) -> FloatArray:
+    c, s = math.cos(angle), math.sin(angle)
+    out = np.eye(4)
+    out[:2, :2] = [[c, -s], [s, c]]
+    return out
+
+
+# --------------------------------------------------------------------------- cameras
+
+
+def random_camera(
+    rng: np.random.Generator,
+    *,
+    target: ArrayLike,
+    distance: float = _CAMERA_DISTANCE,
+    elevation: tuple[float, float] = _DEFAULT_ELEVATION,
+) -> FloatArray:
+    """A camera at ``distance`` from ``target``, at a random azimuth and elevation, looking at it.
+
+    The azimuth is uniform in [0, 2 pi) and the elevation (the angle of the camera above the
+    horizontal plane through ``target``, world z up) uniform in ``elevation``. The camera
+    frame is OpenCV's optical frame: z (forward) points from the camera centre to ``target``,
+    x (right) is horizontal and y (down) has a negative world z component.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    target : array_like of shape (3,), metres
+        The point looked at, world frame.
+    distance : float, metres
+        Distance from the camera centre to ``target``, > 0.
+    elevation : (float, float), radians
+        ``(low, high)`` with -pi/2 < low <= high < pi/2; default 20 to 70 degrees.
+
+    Returns
+    -------
+    camera2world : ndarray of shape (4, 4)
+
+    Raises
+    ------
+    InputError
+        On a bad ``target``, ``distance``, ``elevation`` or ``rng``.
+    """
+    rng = _check_rng(rng)
+    try:
+        goal = np.asarray(target, dtype=np.float64)
+    except (TypeError, ValueError):
+        goal = np.full(1, np.nan)
+    if goal.shape != (3,) or not np.all(np.isfinite(goal)):
+        msg = f"Expected target to be a finite point of shape (3,), metres, got {target!r}."
+        raise InputError(msg)
+    dist = _check_scalar("distance", distance, "metres")
+    try:
+        low, high = (float(e) for e in elevation)
+    except (TypeError, ValueError):
+        msg = f"Expected elevation to be a pair (low, high) of radians, got {elevation!r}."
+        raise InputError(msg) from None
+    if not (-math.pi / 2 < low <= high < math.pi / 2):
+        msg = (
+            "Expected elevation (low, high) with -pi/2 < low <= high < pi/2 radians "
+            f"(the camera cannot look straight down or up), got {elevation!r}."
+        )
+        raise InputError(msg)
+    azimuth = rng.uniform(0.0, 2.0 * math.pi)
+    el = rng.uniform(low, high)
+    offset = np.array(
+        [math.cos(el) * math.cos(azimuth), math.cos(el) * math.sin(azimuth), math.sin(el)]
+    )
+    z = -offset
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    camera2world = np.eye(4)
+    camera2world[:3, :3] = np.stack([x, y, z], axis=1)
+    camera2world[:3, 3] = goal + dist * offset
+    return camera2world
+
+
+def visible_points(
+    positions: ArrayLike,
+    normals: ArrayLike,
+    camera2world: ArrayLike,
+    *,
+    pixel_size: float = _PIXEL_SIZE,
+    depth_tolerance: float = _DEPTH_TOLERANCE,
+) -> NDArray[np.bool_]:
+    """Which surface points a camera sees: facing it and not hidden behind other points.
+
+    A point is visible when all three hold:
+
+    1. it is in the image: in front of the camera (z > 0 in the camera frame) and less than
+       80 degrees off the optical axis in x and in y (|x/z|, |y/z| < tan 80 deg);
+    2. back-face culling: its outward normal faces the camera, n . (c - p) > 0 for the
+       camera centre c;
+    3. z-buffer: its depth (camera z) is at most ``bias`` behind the front sample of its
+       pixel, the nearest of *all* the in-image points (facing or not: every point is an
+       occluder) that fall in the same pixel. Pixels are squares of ``pixel_size`` on the
+       normalised image plane (x/z, y/z), i.e. ``pixel_size`` radians wide at the optical
+       centre. The bias is slope-scaled, as in shadow mapping:
+       ``bias = depth_tolerance + sqrt(2) * depth * pixel_size * tan(theta)``, where theta
+       is the smaller of the incidence angles (between the normal and the line of sight) of
+       the point and of the front sample, capped at 85 degrees (a back-facing front sample
+       counts as 85 degrees). A surface seen at a grazing angle spans that much depth within
+       one pixel, so it is not culled by its own samples, while a steep surface behind a
+       thin wall (the mug's inner bottom behind its 3 mm wall) stays hidden.
+
+    This handles self-occlusion (a mug's inner wall behind its outer wall, the handle in
+    front of the body) and occlusion between objects, provided the sampling is dense. An
+    occluder hides what lies behind it only in pixels where it has a sample, so the expected
+    number of samples per pixel footprint, ``density * (depth * pixel_size)^2`` (``density``
+    in points per m^2 of surface), should be at least about 3 to 5: sample densely (50-100k
+    points on the mug, 20-50k on the bracket, seen from 0.6 m with the default pixel),
+    compute visibility, then subsample the visible points. Compared with exact ray casting
+    on the mug from random cameras at 0.6 m, about 0.5% of the points are wrongly seen
+    through holes with 50k points (0.1% with 100k, 5% with 20k), and 1.5-2.5% of the truly
+    visible points are wrongly hidden: those within about one pixel footprint of an
+    occluding silhouette or an edge, and those seen at more than 85 degrees incidence.
+
+    Parameters
+    ----------
+    positions : array_like of shape (n, 3), metres, world frame
+    normals : array_like of shape (n, 3)
+        Outward unit normals, world frame.
+    camera2world : array_like of shape (4, 4)
+        Camera pose, OpenCV optical frame (z forward, x right, y down).
+    pixel_size : float, radians
+        Angular size of a z-buffer pixel, > 0 (default 0.003: 1.8 mm at 0.6 m).
+    depth_tolerance : float, metres
+        The constant part of the depth bias, >= 0 (default 2 mm): keep it below the gap
+        between surfaces that should occlude each other.
+
+    Returns
+    -------
+    ndarray of shape (n,), bool
+
+    Raises
+    ------
+    InputError
+        On bad shapes, non-finite values, non-unit normals, a non-rigid ``camera2world`` or
+        bad ``pixel_size`` / ``depth_tolerance``.
+    """
+    p = geometry.check_positions(positions, name="positions")
+    nrm = geometry.check_directions(normals, name="normals")
+    if len(nrm) != len(p):
+        msg = f"Expected as many normals as positions, got {len(nrm)} and {len(p)}."
+        raise InputError(msg)
+    cam2world = _check_transform("camera2world", camera2world)
+    pixel = _check_scalar("pixel_size", pixel_size, "radians")
+    tolerance = _check_scalar("depth_tolerance", depth_tolerance, "metres", allow_zero=True)
+
+    rotation, centre = cam2world[:3, :3], cam2world[:3, 3]
+    pc = (p - centre) @ rotation  # world -> camera: R^T (p - c), row-wise
+    nc = nrm @ rotation
+    z = pc[:, 2]
+    in_front = z > 1e-9
+    safe_z = np.where(in_front, z, 1.0)
+    u, v = pc[:, 0] / safe_z, pc[:, 1] / safe_z
+    in_image = in_front & (np.abs(u) < _MAX_FIELD_OF_VIEW) & (np.abs(v) < _MAX_FIELD_OF_VIEW)
+    facing = np.einsum("ij,ij->i", nc, pc) < 0.0
+
+    visible = np.zeros(len(p), dtype=bool)
+    idx = np.flatnonzero(in_image)
+    if idx.size == 0:
+        return visible
+    half = math.ceil(_MAX_FIELD_OF_VIEW / pixel) + 1
+    col = np.floor(u[idx] / pixel).astype(np.int64) + half
+    row = np.floor(v[idx] / pixel).astype(np.int64) + half
+    _, which = np.unique(row * (2 * half + 1) + col, return_inverse=True)
+    depth = z[idx]
+    # The front sample of each pixel: sort by (pixel, depth), take each run's first.
+    order = np.lexsort((depth, which))
+    starts = order[np.r_[0, np.flatnonzero(np.diff(which[order])) + 1]]
+    front = np.empty(int(which.max()) + 1, dtype=np.int64)
+    front[which[starts]] = starts
+    front_of = front[which]
+    # Slope-scaled depth bias: inside one pixel a surface seen at incidence theta spans up
+    # to sqrt(2) * depth * pixel_size * tan(theta) of depth. The smaller of the two slopes
+    # (the point's and its pixel's front sample's) is used, so that a steep surface behind
+    # a thin wall stays hidden; back-facing samples count as the steepest.
+    distance = np.linalg.norm(pc[idx], axis=1)
+    cos_incidence = np.clip(-np.einsum("ij,ij->i", nc[idx], pc[idx]) / distance, 1e-12, 1.0)
+    slope = np.minimum(np.sqrt(1.0 - cos_incidence**2) / cos_incidence, _MAX_SLOPE)
+    slope = np.minimum(slope, slope[front_of])
+    bias = tolerance + math.sqrt(2.0) * pixel * depth * slope
+    visible[idx] = facing[idx] & (depth <= depth[front_of] + bias)
+    return visible
+
+
+# --------------------------------------------------------------------------- sampling
+
+
+def sample_table(
+    n: int, rng: np.random.Generator, *, size: float = _TABLE_SIZE, height: float = 0.0
+) -> tuple[FloatArray, FloatArray]:
+    """Points uniform on a square table top, normal +z.
+
+    Parameters
+    ----------
+    n : int
+        Number of points, >= 1.
+    rng : numpy.random.Generator
+    size : float, metres
+        Side of the square, > 0; centred at the origin in x and y (default 0.3).
+    height : float, metres
+        z of the table top.
+
+    Returns
+    -------
+    positions : ndarray of shape (n, 3), metres
+    normals : ndarray of shape (n, 3)
+        All (0, 0, 1).
+
+    Raises
+    ------
+    InputError
+        On a bad ``n``, ``rng``, ``size`` or ``height``.
+    """
+    n = _check_count("n", n)
+    rng = _check_rng(rng)
+    side = _check_scalar("size", size, "metres")
+    try:
+        z = float(height)
+    except (TypeError, ValueError):
+        z = float("nan")
+    if not math.isfinite(z):
+        msg = f"Expected height to be a finite number (metres), got {height!r}."
+        raise InputError(msg)
+    positions = np.empty((n, 3))
+    positions[:, :2] = rng.uniform(-side / 2, side / 2, (n, 2))
+    positions[:, 2] = z
+    normals = np.zeros((n, 3))
+    normals[:, 2] = 1.0
+    return positions, normals
+
+
+def sample_object(
+    object_name: SceneObject | str, n: int, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
+    """Points uniform by area on ``"mug"`` or ``"bracket"``, object frame, outward normals.
+
+    The mug is :func:`edgeparts.synthetic.sample_mug` with its default geometry (standing on
+    z = 0); the bracket is :func:`edgeparts.synthetic.sample_bracket` (box bottom at
+    z = -0.015 m). Use it for the model that is aligned to a :class:`Scene`.
+
+    Returns
+    -------
+    positions : ndarray of shape (n, 3), metres
+    normals : ndarray of shape (n, 3)
+    """
+    name = SceneObject.parse(object_name)
+    if name is SceneObject.MUG:
+        return sample_mug(n, rng, **_MUG)
+    return sample_bracket(n, rng)
+
+
+def _object_area(name: SceneObject) -> float:
+    return _MUG_AREA if name is SceneObject.MUG else _BRACKET_AREA
+
+
+def _handle_mask(positions: FloatArray) -> NDArray[np.bool_]:
+    """Mug points (object frame) on the handle: farther from the axis than the outer wall."""
+    return np.hypot(positions[:, 0], positions[:, 1]) > _RO + 1e-7
+
+
+# --------------------------------------------------------------------------- scenes
+
+
+def _readonly(a: ArrayLike) -> FloatArray:
+    out = np.array(a, dtype=np.float64, copy=True)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A synthetic observation of one object under a known pose.
+
+    The first ``n_object_points`` rows of ``positions`` / ``normals`` are object points, the
+    remaining ``n_clutter_points`` rows are clutter (the table top).
+
+    Attributes
+    ----------
+    positions : ndarray of shape (n, 3), metres, world frame
+    normals : ndarray of shape (n, 3), unit vectors, world frame
+        Outward surface normals (noisy).
+    object2world : ndarray of shape (4, 4)
+        The true pose: maps the object frame of :func:`sample_object` to the world.
+    camera2world : ndarray of shape (4, 4) or None
+        The camera of a partial view (OpenCV optical frame); None for ``"full"``.
+    n_object_points, n_clutter_points : int
+    object_name : SceneObject
+    setting : SceneSetting
+    """
+
+    positions: FloatArray
+    normals: FloatArray
+    object2world: FloatArray
+    camera2world: FloatArray | None
+    n_object_points: int
+    n_clutter_points: int
+    object_name: SceneObject
+    setting: SceneSetting
+
+    def __post_init__(self) -> None:
+        for name in ("positions", "normals", "object2world"):
+            object.__setattr__(self, name, _readonly(getattr(self, name)))
+        if self.camera2world is not None:
+            object.__setattr__(self, "camera2world", _readonly(self.camera2world))
+        if len(self.positions) != self.n_object_points + self.n_clutter_points:
+            msg = (
+                f"Expected {self.n_object_points} + {self.n_clutter_points} points, "
+                f"got {len(self.positions)}."
+            )
+            raise InputError(msg)
+
+    @property
+    def object_mask(self) -> NDArray[np.bool_]:
+        """ndarray of shape (n,), bool: True for the object's points."""
+        mask = np.zeros(len(self.positions), dtype=bool)
+        mask[: self.n_object_points] = True
+        return mask
+
+
+def make_scene(
+    object_name: SceneObject | str,
+    setting: SceneSetting | str,
+    rng: np.random.Generator,
+    *,
+    n_points: int = 3000,
+    position_noise: float = 0.001,
+    angle_noise: float = 0.09,
+) -> Scene:
+    """A random observation of the mug or the bracket, with its true pose.
+
+    1. Sample the object surface (object frame, :func:`sample_object`): ``n_points`` points
+       for ``"full"``; for the partial settings a dense sample with about 6 points per
+       pixel footprint at 0.6 m (about 115k on the mug, 45k on the bracket; more if
+       ``n_points`` needs it) for :func:`visible_points`.
+    2. Draw the true pose ``object2world``: a uniform random rotation for ``"full"`` and
+       ``"partial"``; for ``"partial+table"`` the object stands upright on the table top
+       (its lowest point at the table's z), rotated by a uniform yaw about z. Then a
+       translation uniform in [-0.3, 0.3] m per axis (the table moves with the object).
+    3. ``"partial"``: keep the points visible from :func:`random_camera` at 0.6 m aimed at
+       the object's centroid, elevation 20-70 degrees above the world's horizontal plane. For
+       the mug the camera is redrawn until at least 3% of the visible points are on the
+       handle, so that the roll about the mug's axis is observable.
+       ``"partial+table"``: the same with a 300 x 300 mm table top under the object, sampled
+       at the object's areal density; the object occludes the table.
+    4. Subsample to ``n_points`` without replacement; with a table, object and table points
+       in proportion to their visible areas (their visible dense counts).
+    5. Add noise with :func:`edgeparts.synthetic.perturb`: Gaussian ``position_noise`` per
+       axis and ``angle_noise`` normal rotation.
+
+    Parameters
+    ----------
+    object_name : {"mug", "bracket"}
+    setting : {"full", "partial", "partial+table"}
+    rng : numpy.random.Generator
+        The only source of randomness: the same seed gives the same scene.
+    n_points : int
+        Points in the scene, >= 1 (default 3000).
+    position_noise : float, metres
+        Standard deviation per axis, >= 0 (default 1 mm).
+    angle_noise : float, radians
+        Standard deviation of the normal noise, >= 0 (default 0.09).
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    InputError
+        On an unknown object or setting, or bad counts, noise or ``rng``.
+    """
+    name = SceneObject.parse(object_name)
+    mode = SceneSetting.parse(setting)
+    rng = _check_rng(rng)
+    n_points = _check_count("n_points", n_points)
+    sigma_p = _check_scalar("position_noise", position_noise, "metres", allow_zero=True)
+    sigma_a = _check_scalar("angle_noise", angle_noise, "radians", allow_zero=True)
+
+    translation = _translation(rng.uniform(-_TRANSLATION_RANGE, _TRANSLATION_RANGE, 3))
+    if mode is SceneSetting.FULL:
+        rotation = np.eye(4)
+        rotation[:3, :3] = geometry.matrix_from_quaternion(geometry.random_quaternions(1, rng)[0])
+        object2world = translation @ rotation
+        p, n = sample_object(name, n_points, rng)
+        p, n = geometry.transform_oriented_points(object2world, p, n)
+        p, n = perturb(p, n, rng, position_noise=sigma_p, angle_noise=sigma_a)
+        return Scene(p, n, object2world, None, n_points, 0, name, mode)
+
+    # Dense enough for the z-buffer, and for the requested number of visible points.
+    footprint = _CAMERA_DISTANCE * _PIXEL_SIZE
+    density = max(_POINTS_PER_PIXEL / footprint**2, 10.0 * n_points / _object_area(name))
+    with_table = mode is SceneSetting.PARTIAL_TABLE
+    while True:
+        p_obj, n_obj = sample_object(name, math.ceil(density * _object_area(name)), rng)
+        on_handle = _handle_mask(p_obj) if name is SceneObject.MUG else None
+        if with_table:
+            # Upright on the table (z = 0 in the scene frame), yaw only.
+            rest = _translation([0.0, 0.0, -float(p_obj[:, 2].min())])
+            object2world = translation @ rest @ _yaw(rng.uniform(0.0, 2.0 * math.pi))
+            p_tab, n_tab = sample_table(math.ceil(density * _TABLE_SIZE**2), rng)
+            p_tab, n_tab = geometry.transform_oriented_points(translation, p_tab, n_tab)
+        else:
+            rotation = np.eye(4)
+            rotation[:3, :3] = geometry.matrix_from_quaternion(
+                geometry.random_quaternions(1, rng)[0]
+            )
+            object2world = translation @ rotation
+            p_tab, n_tab = np.empty((0, 3)), np.empty((0, 3))
+        p_obj, n_obj = geometry.transform_oriented_points(object2world, p_obj, n_obj)
+        p_all, n_all = np.concatenate([p_obj, p_tab]), np.concatenate([n_obj, n_tab])
+        m = len(p_obj)
+        target = p_obj.mean(axis=0)
+        for _ in range(_MAX_CAMERA_DRAWS):
+            camera2world = random_camera(rng, target=target)
+            seen = visible_points(p_all, n_all, camera2world)
+            seen_obj, seen_tab = seen[:m], seen[m:]
+            if on_handle is None:
+                break
+            count = int(seen_obj.sum())
+            if count and np.count_nonzero(seen_obj & on_handle) >= _MIN_HANDLE_FRACTION * count:
+                break
+        else:  # pragma: no cover - the handle is visible from about half of all azimuths
+            msg = f"No camera out of {_MAX_CAMERA_DRAWS} saw the mug's handle."
+            raise RuntimeError(msg)
+        n_seen_obj, n_seen_tab = int(seen_obj.sum()), int(seen_tab.sum())
+        if n_seen_obj + n_seen_tab >= n_points:
+            break
+        density *= 2.0  # too few visible points for n_points: sample more densely
+    n_keep_obj = round(n_points * n_seen_obj / (n_seen_obj + n_seen_tab))
+    n_keep_obj = min(max(n_keep_obj, 1), n_seen_obj)
+    n_keep_tab = n_points - n_keep_obj
+    keep_obj = rng.choice(np.flatnonzero(seen_obj), n_keep_obj, replace=False)
+    keep_tab = rng.choice(np.flatnonzero(seen_tab), n_keep_tab, replace=False) + m
+    keep = np.concatenate([keep_obj, keep_tab])
+    p, n = perturb(p_all[keep], n_all[keep], rng, position_noise=sigma_p, angle_noise=sigma_a)
+    return Scene(p, n, object2world, camera2world, n_keep_obj, n_keep_tab, name, mode)
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def add_distance(
+    model_points: ArrayLike, estimated_object2world: ArrayLike, true_object2world: ArrayLike
+) -> float:
+    """The ADD metric: mean distance between the model points under two poses.
+
+    ``mean_i || T_est p_i - T_true p_i ||`` (Hinterstoisser et al. 2012), in metres. It is
+    not symmetric-aware: a pose that maps a symmetric object onto itself counts as an error.
+
+    Parameters
+    ----------
+    model_points : array_like of shape (n, 3), metres, object frame
+    estimated_object2world, true_object2world : array_like of shape (4, 4)
+
+    Returns
+    -------
+    float, metres
+
+    Raises
+    ------
+    InputError
+        On bad shapes, non-finite values or non-rigid transforms.
+    """
+    p = geometry.check_positions(model_points, name="model_points")
+    if len(p) == 0:
+        msg = "Expected at least one model point, got 0."
+        raise InputError(msg)
+    est = _check_transform("estimated_object2world", estimated_object2world)
+    true = _check_transform("true_object2world", true_object2world)
+    delta = p @ (est[:3, :3] - true[:3, :3]).T + (est[:3, 3] - true[:3, 3])
+    return float(np.linalg.norm(delta, axis=1).mean())
+
+
+def rotation_error(estimated: ArrayLike, true: ArrayLike) -> float:
+    """Geodesic angle between the rotations of two poses, in radians, in [0, pi].
+
+    Parameters
+    ----------
+    estimated, true : array_like of shape (4, 4)
+        Rigid transforms (only the rotation blocks are compared).
+
+    Returns
+    -------
+    float, radians
+
+    Raises
+    ------
+    InputError
+        On bad shapes, non-finite values or non-rigid transforms.
+    """
+    est = _check_transform("estimated", estimated)
+    ref = _check_transform("true", true)
+    delta = est[:3, :3].T @ ref[:3, :3]
+    cosine = (np.trace(delta) - 1.0) / 2.0
+    sine = np.linalg.norm(delta - delta.T) / (2.0 * math.sqrt(2.0))  # |axis| sin(angle)
+    return float(np.arctan2(sine, cosine))
