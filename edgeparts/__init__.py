@@ -25,15 +25,38 @@ _EXPORTS = {
     "concatenate": "density",
     "save_density": "io",
     "load_density": "io",
+    "ObjectModel": "models",
+    "ObjectLibrary": "models",
+    "Part": "models",
+    "PartDictionary": "models",
+    "align": "pose",
+    "rank_parts": "parts",
+    "transfer": "parts",
 }
 
-__all__ = ["__version__", *sorted(_EXPORTS), "density", "geometry", "io", "kernels", "synthetic"]
+_SUBMODULES = (
+    "density",
+    "errors",
+    "geometry",
+    "io",
+    "kernels",
+    "models",
+    "parallel",
+    "parts",
+    "pose",
+    "ppf",
+    "scenes",
+    "synthetic",
+    "testbed",
+)
+
+__all__ = ["__version__", *sorted(_EXPORTS), *_SUBMODULES]
 
 
 def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         return getattr(importlib.import_module(f"edgeparts.{_EXPORTS[name]}"), name)
-    if name in ("density", "geometry", "io", "kernels", "synthetic", "errors"):
+    if name in _SUBMODULES:
         return importlib.import_module(f"edgeparts.{name}")
     msg = f"module 'edgeparts' has no attribute {name!r}"
     raise AttributeError(msg)

@@ -21,7 +21,7 @@ import itertools
 import math
 import numbers
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from types import MappingProxyType
 from typing import Any, NamedTuple, overload
@@ -125,6 +125,19 @@ def _frozen_json(value: object, field_name: str) -> Mapping[str, Any]:
         msg = f"Expected {field_name} to be a dict of JSON values, got {type(value).__name__}."
         raise InputError(msg)
     return MappingProxyType(_json_copy(value, field_name))
+
+
+def _reduce(obj: Any) -> tuple[Any, tuple[Any, ...]]:
+    """Pickle support for the frozen value objects (for worker processes, never files).
+
+    Their read-only mappings (``MappingProxyType``) do not pickle; they are rebuilt from
+    plain dicts by the constructor, which re-validates them.
+    """
+    values = tuple(
+        dict(v) if isinstance(v, MappingProxyType) else v
+        for v in (getattr(obj, f.name) for f in fields(obj))
+    )
+    return type(obj), values
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
@@ -714,3 +727,8 @@ class PartDictionary:
 
     def __repr__(self) -> str:
         return f"PartDictionary(k={self.k}, c={self.c!r}, params={dict(self.params)!r})"
+
+
+for _cls in (ObjectModel, RankedPart, PartDictionary):
+    _cls.__reduce__ = _reduce  # type: ignore[method-assign,assignment]
+del _cls

@@ -177,7 +177,9 @@ class PoseScorer:
         finite = np.isfinite(top)
         out = np.full(len(t), -np.inf)
         if finite.any():
-            shifted = np.exp(logs[finite] - top[finite, None]) @ wts
+            # An elementwise sum, not a BLAS matrix product: BLAS sums in an order that depends
+            # on its thread count, and results must not depend on where a task runs.
+            shifted = np.sum(np.exp(logs[finite] - top[finite, None]) * wts, axis=1)
             out[finite] = top[finite] + np.log(shifted)
         return out
 

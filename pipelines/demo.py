@@ -1,8 +1,11 @@
 """The end-to-end demo: everything edgeparts can do so far, on generated data, offline.
 
-Today (the foundation): a mug's surface density and grasp density, their normalisation,
-sampling, Bhattacharyya coefficients under known perturbations, evaluation speed, and the
-file formats. Later issues extend it with part learning, simulation, stereo and bags.
+The foundation: a mug's surface density and grasp density, their normalisation, sampling,
+Bhattacharyya coefficients under known perturbations, evaluation speed, and the file
+formats. Then part learning (Sec. IV): a library of objects with different bodies and one
+shared handle (:mod:`edgeparts.testbed`), candidate parts ranked by generality, and grasps
+transferred to a held-out cone with the same handle, scored by how many land near it.
+Later issues extend it with simulation, stereo and bags.
 """
 
 from __future__ import annotations
@@ -14,8 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from edgeparts import geometry, io
+from edgeparts import geometry, io, testbed
 from edgeparts.density import OrientedPointDensity, PoseDensity, bhattacharyya
+from edgeparts.models import ObjectModel
+from edgeparts.parts import rank_parts, transfer
+from edgeparts.pipelines.commands.transfer import save_grasps
 from edgeparts.synthetic import perturb, sample_mug, surface_grasps
 
 __all__ = ["DemoReport", "run_demo"]
@@ -38,6 +44,100 @@ class DemoReport:
         lines = [f"| {'step':<{width}} | result |", f"|{'-' * (width + 2)}|--------|"]
         lines += [f"| {s:<{width}} | {r} |" for s, r in self.rows]
         return "\n".join(lines)
+
+
+# Where edgeparts.testbed puts the cone's handle: the centre of the half torus sits on +x at
+# mid-height of the 90 mm tall body (z = 45 mm), at the cone's mean radius (30 mm).
+_CONE_HANDLE_CENTRE = np.array([0.03, 0.0, 0.045])
+_NEAR_HANDLE = 0.03  # metres from the handle's surface that count as "on the handle"
+
+
+def handle_distance(positions: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Distance (m) from each position (n, 3) to the surface of a testbed handle at ``centre``.
+
+    The handle is the half torus of :mod:`edgeparts.testbed`: centre line of radius
+    ``HANDLE_MAJOR`` in the x-z plane on the +x side of ``centre``, tube ``HANDLE_MINOR``.
+    Negative inside the tube.
+    """
+    d = positions - centre
+    major = testbed.HANDLE_MAJOR
+    to_arc = np.hypot(np.hypot(d[:, 0], d[:, 2]) - major, d[:, 1])
+    end = np.array([0.0, 0.0, major])  # the two ends of the arc, relative to centre
+    ends = np.minimum(np.linalg.norm(d - end, axis=1), np.linalg.norm(d + end, axis=1))
+    return np.where(d[:, 0] >= 0, to_arc, ends) - testbed.HANDLE_MINOR
+
+
+def _demo_parts(output: Path, seed: int, rng: np.random.Generator, report: DemoReport) -> None:
+    """Learn parts on a handle library and transfer grasps to a held-out cone."""
+    bandwidth = (0.003, 0.25)
+    library = testbed.handle_library(
+        ("cylinder", "box", "sphere"),
+        rng=rng,
+        n_points=800,
+        n_grasps=150,
+        handle_share=0.7,
+        visual_bandwidth=bandwidth,
+    )
+    report.add(
+        "handle library",
+        f"{', '.join(library.names)}: 800 points, 150 grasps each, 70% on the shared handle",
+    )
+    start = time.perf_counter()
+    dictionary, ranking = rank_parts(
+        library, n_parts=16, keep=3, seed=seed, n_samples=1500, workers=1, progress=None
+    )
+    report.add(
+        "parts ranked (Eq. 11)",
+        f"16 candidates ({sum(ranking.rejections.values())} draws rejected) in "
+        f"{time.perf_counter() - start:.1f} s, kept {dictionary.k}",
+    )
+    for rank, rp in enumerate(dictionary, start=1):
+        centre = _library_handle_centre(rp.part.source)
+        on_handle = handle_distance(rp.part.grasps.positions_, centre) <= _NEAR_HANDLE
+        report.add(
+            f"part {rank}",
+            f"{rp.part.source}, radius {rp.part.radius * 1e3:.0f} mm, "
+            f"{on_handle.mean():.0%} of its {rp.part.n_grasps} grasps on the handle, "
+            f"generality {rp.generality:.3f} +/- {rp.stderr:.3f}",
+        )
+    points, normals = testbed.handled_object("cone", 800, rng)
+    cone = OrientedPointDensity(*bandwidth, symmetry="directed").fit(points, normals)
+    start = time.perf_counter()
+    grasps = transfer(dictionary, cone, n_grasps=100, rng=rng)
+    elapsed = time.perf_counter() - start
+    distance = handle_distance(grasps.positions, _CONE_HANDLE_CENTRE)
+    near = int(np.sum(distance <= _NEAR_HANDLE))
+    report.add(
+        "grasps transferred to a new cone (Eq. 12)",
+        f"{near} of {len(distance)} within {_NEAR_HANDLE * 1e3:.0f} mm of its handle "
+        f"(median {np.median(distance) * 1e3:.0f} mm; {elapsed:.1f} s)",
+    )
+    shares = ", ".join(f"{w:.2f}" for w in grasps.part_weights)
+    report.add("share of h_delta per part", shares)
+    report.files.append(io.save_library(output / "handles_library.npz", library))
+    report.files.append(io.save_dictionary(output / "parts.npz", dictionary))
+    report.files.append(
+        io.save_model(
+            output / "cone_visual.npz", ObjectModel("cone", cone, metadata={"seed": seed})
+        )
+    )
+    report.files.append(
+        save_grasps(
+            output / "cone_grasps.npz",
+            grasps,
+            dictionary,
+            frame="object",
+            seed=seed,
+            dictionary_path=output / "parts.npz",
+            object_path=output / "cone_visual.npz",
+        )
+    )
+
+
+def _library_handle_centre(body: str) -> np.ndarray:
+    """As :data:`_CONE_HANDLE_CENTRE`, for the other bodies: x is the body's x extent."""
+    extent = {"cylinder": 0.035, "box": 0.03, "sphere": 0.04, "cone": 0.03}[body]
+    return np.array([extent, 0.0, 0.045])
 
 
 def _timed(fn, *args):
@@ -128,4 +228,6 @@ def run_demo(output: Path, *, seed: int = 0, n_points: int = 2000) -> DemoReport
     files.append(io.export_nuklei_xml(output / "mug_grasps_nuklei.xml", grasps, length_unit="mm"))
     files.append(io.export_density_ply(output / "mug_surface.ply", surface))
     report.files.extend(files)
+
+    _demo_parts(output, seed, rng, report)
     return report

@@ -238,3 +238,12 @@ def ranking_stub(library):
 
     part = cut_part(library["cylinder"], handle_point("cylinder"), 0.05)
     return PartDictionary([RankedPart(part, 0.5, 0.01, {"box": (0.5, 0.01)}, 0)], c=5.0)
+
+
+def test_ranking_on_a_local_process_pool_matches_one_process(library):
+    small = ObjectLibrary([library["cylinder"], library["box"]])
+    kwargs = {"n_parts": 3, "keep": 3, "seed": 8, "n_samples": 400, "progress": None}
+    serial, _ = rank_parts(small, **kwargs)
+    pooled, _ = rank_parts(small, workers=2, **kwargs)
+    assert [rp.index for rp in pooled.parts] == [rp.index for rp in serial.parts]
+    assert [rp.generality for rp in pooled.parts] == [rp.generality for rp in serial.parts]

@@ -11,6 +11,8 @@ import argparse
 from pathlib import Path
 
 from edgeparts import io
+from edgeparts.density import OrientedPointDensity
+from edgeparts.errors import InputError
 
 NAME = "export"
 HELP = "export a density to Nuklei TXT/XML or PLY"
@@ -44,7 +46,10 @@ def run(args: argparse.Namespace) -> int:
         )
     elif args.to == "nuklei-xml":
         io.export_nuklei_xml(args.output, density, length_unit=args.length_unit)
-    else:
+    elif isinstance(density, OrientedPointDensity):
         io.export_density_ply(args.output, density)
+    else:
+        msg = f"{args.density} holds poses; PLY export takes oriented points (use nuklei-xml)."
+        raise InputError(msg)
     print(f"wrote {args.output} ({density.n_kernels_} kernels, {args.to})")
     return 0

@@ -1,6 +1,7 @@
 """Print what an edgeparts file holds, from its header alone (no arrays are loaded).
 
-Reads densities, object models, libraries and part dictionaries; lengths are shown in mm.
+Reads densities, object models, libraries, part dictionaries and transferred grasps; lengths
+are shown in mm.
 
 Example:
   edgeparts info demo_output/mug_surface.npz models/*.npz parts.npz
@@ -16,6 +17,7 @@ from typing import Any
 
 from edgeparts import io
 from edgeparts.errors import FileFormatError
+from edgeparts.pipelines.commands.transfer import GRASPS_SCHEMA, GRASPS_VERSION
 
 NAME = "info"
 HELP = "print what an edgeparts file holds"
@@ -140,6 +142,20 @@ def _print_dictionary(path: Path, header: Mapping[str, Any]) -> None:
     _table(("rank", "source", "radius mm", "generality", "points", "grasps"), rows)
 
 
+def _print_grasps(path: Path, header: Mapping[str, Any]) -> None:
+    for key in ("n_grasps", "frame", "object", "dictionary", "seed", "c"):
+        print(f"  {key:<11} {header.get(key)}")
+    parts = _items(path, header, "parts")
+    weights, counts = header.get("part_weights", []), header.get("grasps_per_part", [])
+    rows = []
+    for k, part in enumerate(parts):
+        weight = weights[k] if isinstance(weights, list) and k < len(weights) else None
+        count = counts[k] if isinstance(counts, list) and k < len(counts) else "?"
+        share = f"{weight:.3f}" if isinstance(weight, int | float) else "?"
+        rows.append((str(k), str(part.get("source")), _mm(part.get("radius")), str(count), share))
+    _table(("part", "source", "radius mm", "grasps", "share of mass"), rows)
+
+
 def _table(titles: tuple[str, ...], rows: Sequence[tuple[str, ...]]) -> None:
     widths = [max(len(cell) for cell in column) for column in zip(titles, *rows, strict=True)]
     for row in (titles, *rows):
@@ -152,6 +168,7 @@ _SUMMARIES: dict[str, tuple[int, Callable[[Path, Mapping[str, Any]], None]]] = {
     io.MODEL_SCHEMA: (io.MODEL_VERSION, _print_model),
     io.LIBRARY_SCHEMA: (io.LIBRARY_VERSION, _print_library),
     io.DICTIONARY_SCHEMA: (io.DICTIONARY_VERSION, _print_dictionary),
+    GRASPS_SCHEMA: (GRASPS_VERSION, _print_grasps),
 }
 
 

@@ -1,0 +1,159 @@
+"""Transfer grasps to a novel object from its visual model alone, with a part dictionary (Eq. 12).
+
+The object is an edgeparts model file (its visual density is used), an oriented-point
+density file, or a PLY of points with normals (x y z nx ny nz, optional weight), fitted with
+the bandwidths, kernel and symmetry of the dictionary's first part. Writes grasps.npz
+(schema edgeparts.grasps v1): positions (n, 3) m, quaternions (n, 4) wxyz in the object's
+frame, log_density (n,) of h_delta, and part (n,), the dictionary part of each grasp.
+
+Example:
+  edgeparts transfer --dictionary parts.npz --object cone.npz -o grasps.npz --samples 100
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edgeparts import io
+from edgeparts.density import OrientedPointDensity
+from edgeparts.errors import FileFormatError, InputError
+from edgeparts.models import PartDictionary
+from edgeparts.parts import TransferredGrasps, transfer
+
+NAME = "transfer"
+HELP = "transfer grasps to a novel object with a part dictionary"
+GRASPS_SCHEMA = "edgeparts.grasps"
+GRASPS_VERSION = 1
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register the arguments of ``edgeparts transfer``."""
+    parser.add_argument("--dictionary", type=Path, required=True, help="part dictionary file")
+    parser.add_argument(
+        "--object", type=Path, required=True, help="model, density or PLY (x y z nx ny nz) file"
+    )
+    parser.add_argument("-o", "--output", type=Path, required=True, help="grasps file (.npz)")
+    parser.add_argument("--samples", type=int, default=100, help="grasps drawn (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+
+
+def save_grasps(
+    path: Path,
+    grasps: TransferredGrasps,
+    dictionary: PartDictionary,
+    *,
+    frame: str,
+    seed: int,
+    dictionary_path: Path | None = None,
+    object_path: Path | None = None,
+) -> Path:
+    """Write transferred grasps to an ``edgeparts.grasps`` v1 file, atomically.
+
+    Arrays: ``positions`` (n, 3) m, ``quaternions`` (n, 4) (w, x, y, z), ``log_density``
+    (n,) of h_delta, ``part`` (n,) int64 (rank in the dictionary). The header holds the
+    units, frame, seed, source files, ``part_weights`` (share of h_delta's mass per part),
+    ``grasps_per_part`` and a summary of each part, so ``edgeparts info`` needs no arrays.
+    """
+    counts = np.bincount(grasps.part, minlength=dictionary.k)
+    header: dict[str, Any] = {
+        "schema": GRASPS_SCHEMA,
+        "version": GRASPS_VERSION,
+        "units": {"position": "m", "orientation": "rad"},
+        "quaternion_order": "wxyz",
+        "frame": frame,
+        "n_grasps": len(grasps.positions),
+        "dictionary": None if dictionary_path is None else str(dictionary_path),
+        "object": None if object_path is None else str(object_path),
+        "seed": int(seed),
+        "c": dictionary.c,
+        "part_weights": [float(w) for w in grasps.part_weights],
+        "grasps_per_part": [int(n) for n in counts],
+        "parts": [
+            {"index": rp.index, "source": rp.part.source, "radius": rp.part.radius}
+            for rp in dictionary
+        ],
+    }
+    arrays = {
+        "positions": grasps.positions,
+        "quaternions": grasps.quaternions,
+        "log_density": grasps.log_density,
+        "part": grasps.part.astype(np.int64),
+    }
+    return io.write_npz_atomic(path, arrays, header)
+
+
+def _visual(path: Path, dictionary: PartDictionary) -> tuple[OrientedPointDensity, str]:
+    """The object's visual density and its frame, from a model, density or PLY file."""
+    if path.suffix.lower() == ".ply":
+        columns = io.read_ply(path)
+        missing = [c for c in ("x", "y", "z", "nx", "ny", "nz") if c not in columns]
+        if missing:
+            msg = f"{path}: no {' '.join(missing)} vertex properties; need x y z nx ny nz."
+            raise FileFormatError(msg)
+        p = np.column_stack([columns[c] for c in "xyz"]).astype(np.float64)
+        d = np.column_stack([columns[c] for c in ("nx", "ny", "nz")]).astype(np.float64)
+        norms = np.linalg.norm(d, axis=1, keepdims=True)
+        if not np.all(norms > 0):
+            msg = f"{path}: {int(np.sum(norms == 0))} points have a zero normal."
+            raise FileFormatError(msg)
+        weights = columns["weight"].astype(np.float64) if "weight" in columns else None
+        params = dictionary.parts[0].part.visual.get_params()
+        density = OrientedPointDensity(
+            params["position_bandwidth"],
+            params["orientation_bandwidth"],
+            kernel=params["kernel"],
+            symmetry=params["symmetry"],
+            cutoff=params["cutoff"],
+        ).fit(p, d / norms, weights)
+        return density, "object"
+    schema = io.read_header(path)["schema"]
+    if schema == io.MODEL_SCHEMA:
+        model = io.load_model(path)
+        return model.visual, model.frame
+    if schema == io.DENSITY_SCHEMA:
+        loaded = io.load_density(path)
+        if isinstance(loaded, OrientedPointDensity):
+            return loaded, "object"
+    msg = (
+        f"{path} holds {schema!r}{' (a pose density)' if schema == io.DENSITY_SCHEMA else ''}; "
+        "give an object model, an oriented-point density or a PLY of points with normals."
+    )
+    raise FileFormatError(msg)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Transfer grasps to the object, write them and print where they came from."""
+    if not args.output.parent.is_dir():
+        msg = f"Cannot write {args.output}: folder {args.output.parent} does not exist."
+        raise InputError(msg)
+    if args.seed < 0:
+        msg = f"Expected --seed >= 0, got {args.seed}."
+        raise InputError(msg)
+    dictionary = io.load_dictionary(args.dictionary)
+    visual, frame = _visual(args.object, dictionary)
+    print(f"edgeparts transfer: seed {args.seed}, {dictionary.k} parts, {len(visual)} points")
+    rng = np.random.default_rng(args.seed)
+    grasps = transfer(dictionary, visual, n_grasps=args.samples, rng=rng)
+    save_grasps(
+        args.output,
+        grasps,
+        dictionary,
+        frame=frame,
+        seed=args.seed,
+        dictionary_path=args.dictionary,
+        object_path=args.object,
+    )
+    counts = np.bincount(grasps.part, minlength=dictionary.k)
+    print("| part | source | radius mm | grasps | share of mass |")
+    print("|---|---|---|---|---|")
+    for k, rp in enumerate(dictionary):
+        print(
+            f"| {k} | {rp.part.source} | {rp.part.radius * 1e3:.1f} | {counts[k]} | "
+            f"{grasps.part_weights[k]:.3f} |"
+        )
+    print(f"wrote {args.output} ({len(grasps.positions)} grasps in frame {frame!r})")
+    return 0
