@@ -149,7 +149,9 @@ def run_trial(
             model, observed, rng=align_rng, true_pose=scene.object2world
         )
     else:
-        result = aligner(model, observed, rng=align_rng)
+        # Partial views come from a known camera, as on a robot: say where it stood.
+        view = None if scene.camera2world is None else scene.camera2world[:3, 3]
+        result = aligner(model, observed, rng=align_rng, viewpoint=view)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     best = np.asarray(result.best_pose, dtype=np.float64)
     return Trial(

@@ -31,6 +31,7 @@ from edgeparts import geometry, ppf
 from edgeparts.density import OrientedPointDensity
 from edgeparts.errors import InputError
 from edgeparts.kernels import Symmetry
+from edgeparts.scenes import visible_points
 
 __all__ = [
     "AlignmentOptions",
@@ -217,6 +218,8 @@ class AlignmentOptions:
         Distinct refined poses returned.
     coarse_points : int
         Model points used to rank the raw hypotheses.
+    coarse_shortlist : int
+        Hypotheses (best by q) whose explained fractions are computed before refinement.
     """
 
     n_samples: int = 1000
@@ -224,10 +227,11 @@ class AlignmentOptions:
     angle_step: float = math.radians(12.0)
     n_references: int = 200
     votes_kept: int = 3
-    n_refine: int = 12
-    icp_iterations: int = 25
+    n_refine: int = 14
+    icp_iterations: int = 20
     n_modes: int = 6
     coarse_points: int = 150
+    coarse_shortlist: int = 300
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,11 +241,15 @@ class AlignmentResult:
     Attributes
     ----------
     poses : ndarray of shape (k, 4, 4)
-        Distinct refined model-to-scene poses, best first.
+        Distinct refined model-to-scene poses, best first: by ``support`` when the search had
+        a viewpoint, by ``log_q`` otherwise.
     log_q : ndarray of shape (k,)
         Monte Carlo log q(x) of each pose (Eq. 6).
     weights : ndarray of shape (k,)
         q normalised over the returned poses: the poses as weighted samples of the modes.
+    support : ndarray of shape (k,)
+        The fraction of model points the scene explains plus the fraction of scene points
+        the model explains, in [0, 2] (see ``_explained``).
     n_hypotheses : int
         Pose hypotheses the point-pair votes produced.
     """
@@ -249,12 +257,13 @@ class AlignmentResult:
     poses: np.ndarray
     log_q: np.ndarray
     weights: np.ndarray
+    support: np.ndarray
     n_hypotheses: int
     scorer: PoseScorer = field(repr=False)
 
     @property
     def best_pose(self) -> np.ndarray:
-        """The pose of highest q, (4, 4)."""
+        """The best-supported pose, (4, 4)."""
         return self.poses[0]
 
     @property
@@ -370,12 +379,131 @@ def refine_icp(
     return out
 
 
+def _cluster(
+    poses: np.ndarray, votes: np.ndarray, centre: np.ndarray, pos_tol: float, ang_tol: float
+) -> list[np.ndarray]:
+    """Greedy clusters of poses, in order of votes: members move the model's ``centre``
+    within ``pos_tol`` (metres) of the cluster's first pose and rotate within ``ang_tol``.
+
+    Returns
+    -------
+    list of ndarray of int
+        Member indices of each cluster.
+    """
+    moved = np.einsum("kij,j->ki", poses[:, :3, :3], centre) + poses[:, :3, 3]
+    heads: list[int] = []
+    members: list[list[int]] = []
+    cos_half = math.cos(ang_tol / 2.0)
+    quats = geometry.quaternion_from_matrix(poses[:, :3, :3])
+    for i in np.argsort(-votes, kind="stable"):
+        if heads:
+            h = np.array(heads)
+            close = np.linalg.norm(moved[h] - moved[i], axis=1) < pos_tol
+            close &= np.abs(quats[h] @ quats[i]) > cos_half
+            hit = np.flatnonzero(close)
+            if hit.size:
+                members[int(hit[0])].append(int(i))
+                continue
+        heads.append(int(i))
+        members.append([int(i)])
+    return [np.array(m) for m in members]
+
+
+def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """camera2world (4, 4) of a camera at ``eye`` looking at ``target`` (OpenCV axes)."""
+    z = target - eye
+    z = z / max(float(np.linalg.norm(z)), 1e-12)
+    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    out = np.eye(4)
+    out[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    out[:3, 3] = eye
+    return out
+
+
+def _explained(
+    poses: np.ndarray,
+    model_points: np.ndarray,
+    model_directions: np.ndarray,
+    scene_points: np.ndarray,
+    scene_directions: np.ndarray,
+    scene_tree: cKDTree,
+    *,
+    axial: bool,
+    tolerance: float,
+    rng: np.random.Generator,
+    max_scene: int = 1500,
+    max_model: int | None = None,
+    viewpoint: np.ndarray | None = None,
+) -> np.ndarray:
+    """Fraction of model points explained by the scene plus fraction of scene points
+    explained by the model, for each model-to-scene pose.
+
+    A point is explained by the other cloud's nearest point with weight
+    exp(-d^2 / (2 tolerance^2)) if their directions agree within 45 degrees. Unlike the
+    kernel sum of q, each point counts once, so a pose cannot win by piling the model onto
+    one dense region of the scene; and the scene term makes partial views pick the pose
+    that accounts for what was seen (the paper's q cannot tell a partly seen mug from its
+    upside-down twin). With a ``viewpoint`` (camera position, scene frame) and directed
+    normals, the model term only counts the model points that camera would see under the
+    pose (facing it and not hidden, by a z-buffer: :func:`edgeparts.scenes.visible_points`).
+    """
+    cos_max = math.cos(math.radians(45.0))
+    camera = None
+    if viewpoint is not None and not axial:
+        camera = _look_at(viewpoint, scene_points.mean(axis=0))
+        # Pixels about twice the model's point spacing at the model's distance, so that a
+        # surface in front hides the ones behind it.
+        spacing = float(np.median(cKDTree(model_points).query(model_points, k=2)[0][:, 1]))
+        distance = float(np.linalg.norm(scene_points.mean(axis=0) - viewpoint))
+        pixel = 2.0 * spacing / max(distance, 1e-6)
+    idx = np.arange(len(scene_points))
+    if len(idx) > max_scene:
+        idx = np.sort(rng.choice(len(idx), size=max_scene, replace=False))
+    sp, sd = scene_points[idx], scene_directions[idx]
+    if max_model is not None and len(model_points) > max_model:
+        pick = rng.choice(len(model_points), size=max_model, replace=False)
+        model_points, model_directions = model_points[pick], model_directions[pick]
+    model_tree = cKDTree(model_points)
+    out = np.empty(len(poses))
+    for k, pose in enumerate(poses):
+        R, t = pose[:3, :3], pose[:3, 3]
+        # Model -> scene.
+        dist, j = scene_tree.query(model_points @ R.T + t, distance_upper_bound=3 * tolerance)
+        ok = np.isfinite(dist)
+        dots = np.zeros(len(dist))
+        dots[ok] = np.einsum("ij,ij->i", model_directions[ok] @ R.T, scene_directions[j[ok]])
+        agree = (np.abs(dots) if axial else dots) > cos_max
+        a = np.where(ok & agree, np.exp(-0.5 * (np.where(ok, dist, 0.0) / tolerance) ** 2), 0.0)
+        if camera is not None and not axial:
+            seen = visible_points(
+                model_points @ R.T + t,
+                model_directions @ R.T,
+                camera,
+                pixel_size=pixel,
+                depth_tolerance=2.0 * spacing,
+            )
+            a = a[seen] if seen.any() else np.zeros(1)
+        # Scene -> model, in the model frame.
+        local = (sp - t) @ R
+        dist, j = model_tree.query(local, distance_upper_bound=3 * tolerance)
+        ok = np.isfinite(dist)
+        dots = np.zeros(len(dist))
+        dots[ok] = np.einsum("ij,ij->i", sd[ok] @ R, model_directions[j[ok]])
+        agree = (np.abs(dots) if axial else dots) > cos_max
+        b = np.where(ok & agree, np.exp(-0.5 * (np.where(ok, dist, 0.0) / tolerance) ** 2), 0.0)
+        out[k] = float(np.mean(a)) + float(np.mean(b))
+    return out
+
+
 def align(
     model: OrientedPointDensity,
     scene: OrientedPointDensity,
     *,
     rng: np.random.Generator,
     options: AlignmentOptions | None = None,
+    viewpoint: np.ndarray | None = None,
 ) -> AlignmentResult:
     """Find the modes of the pose density of ``model`` in ``scene``.
 
@@ -388,6 +516,10 @@ def align(
         view, include clutter, or be much larger than the model.
     rng : numpy.random.Generator
     options : AlignmentOptions, optional
+    viewpoint : array_like of shape (3,), metres, optional
+        Where the camera that saw a partial ``scene`` stood, in the scene frame (the origin
+        if the scene is in the camera's frame). Candidate poses are then also judged by the
+        model surfaces the camera should have seen (see ``_explained``).
 
     Returns
     -------
@@ -396,6 +528,9 @@ def align(
     """
     opts = options or AlignmentOptions()
     model, scene = _check_pair(model, scene)
+    view = None
+    if viewpoint is not None:
+        view = geometry.check_positions(np.reshape(viewpoint, (1, 3)), name="viewpoint")[0]
     axial = Symmetry.parse(model.symmetry) is Symmetry.AXIAL
     scorer = PoseScorer(model, scene, n_samples=opts.n_samples, rng=rng)
     mp, md = model.positions_, model.directions_
@@ -425,13 +560,30 @@ def align(
         cutoff=2.5,  # a rough ranking; a short cutoff keeps it cheap
     ).fit(sp, sd, scene.weights_)
     coarse = scorer.log_q(hypotheses, density=wide, max_points=opts.coarse_points)
-    order = np.lexsort((-votes, -coarse))
-    picked = _distinct(hypotheses, order, step, opts.angle_step, opts.n_refine)
-    # ICP on a subsample of the model, against the scene's kernel centres.
     n_icp = min(len(mp), 600)
     sub = rng.choice(len(mp), size=n_icp, replace=False) if len(mp) > n_icp else np.arange(len(mp))
     tree = cKDTree(sp)
     end = max(2.0 * scene.position_bandwidth, step / 3.0)
+    # Cluster the hypotheses (Drost et al.): a pose many reference points vote for is
+    # likely, whatever its local score; refine the best member of the biggest clusters.
+    clusters = _cluster(hypotheses, votes, mp.mean(axis=0), 2.0 * step, 2.0 * opts.angle_step)
+    # Alternate between the biggest clusters (by votes; each represented by its member of
+    # highest coarse q) and the hypotheses of highest coarse q, so that both a pose many
+    # references agree on and one few references see but that fits well get refined.
+    order_c = np.argsort(-np.array([votes[m].sum() for m in clusters]), kind="stable")
+    heads = [int(clusters[c][np.argmax(coarse[clusters[c]])]) for c in order_c]
+    by_q = [int(i) for i in np.lexsort((-votes, -coarse))]
+    merged: list[int] = []
+    seen: set[int] = set()
+    for pair in zip(heads, by_q[: len(heads)], strict=False):
+        for i in pair:
+            if i not in seen:
+                seen.add(i)
+                merged.append(i)
+    merged += [i for i in by_q if i not in seen]
+    order = np.array(merged)
+    picked = _distinct(hypotheses, order, step, opts.angle_step, opts.n_refine)
+    # ICP on a subsample of the model, against the scene's kernel centres.
     refined = np.array(
         [
             refine_icp(
@@ -450,16 +602,39 @@ def align(
         ]
     )
     log_q = scorer.log_q(refined)
-    order = np.argsort(-log_q, kind="stable")
+    # How much of each cloud the other explains (robust to partial views and clutter).
+    explained = _explained(
+        refined,
+        mp,
+        md,
+        sp,
+        sd,
+        tree,
+        axial=axial,
+        tolerance=0.5 * end,
+        rng=rng,
+        max_scene=4000,
+        viewpoint=view,
+    )
+    # With a viewpoint (a partial view), what the camera saw decides; otherwise q (Eq. 6),
+    # which judges a part inside a larger object better than explained fractions do.
+    order = (
+        np.lexsort((-log_q, -explained)) if view is not None else np.lexsort((-explained, -log_q))
+    )
     keep = _distinct(refined, order, step / 2.0, math.radians(4.0), opts.n_modes)
-    poses, log_q = refined[keep], log_q[keep]
+    poses, log_q, support = refined[keep], log_q[keep], explained[keep]
     finite = np.isfinite(log_q)
     weights = np.zeros(len(log_q))
     if finite.any():
         weights[finite] = np.exp(log_q[finite] - log_q[finite].max())
         weights /= weights.sum()
     return AlignmentResult(
-        poses=poses, log_q=log_q, weights=weights, n_hypotheses=len(hypotheses), scorer=scorer
+        poses=poses,
+        log_q=log_q,
+        weights=weights,
+        support=support,
+        n_hypotheses=len(hypotheses),
+        scorer=scorer,
     )
 
 

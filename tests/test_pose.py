@@ -50,7 +50,8 @@ def test_alignment_recovers_a_known_pose_of_an_asymmetric_object(seed):
     assert rot < 2.0
     assert result.poses.shape[1:] == (4, 4)
     assert result.log_q.shape == (len(result.poses),)
-    assert np.all(np.diff(result.log_q) <= 0)
+    assert np.all(np.diff(result.log_q) <= 0)  # no viewpoint: ranked by q
+    assert np.all(result.support <= 2.0)
     assert result.weights.sum() == pytest.approx(1.0)
 
 
