@@ -162,3 +162,25 @@ def test_bad_input():
         PoseScorer(a, a, n_samples=0, rng=rng)
     with pytest.raises(InputError, match="Unknown scoring method"):
         PoseScorer(a, a, rng=rng, method="max")
+
+
+def test_a_partial_view_with_its_viewpoint_recovers_the_mug():
+    # A mug seen from one camera (handle visible): q alone prefers upside-down fits of the
+    # visible half; with the camera position the search judges what the camera would see.
+    from edgeparts.scenes import make_scene, sample_object
+
+    seeds = np.random.SeedSequence([0, 0, 1, 0]).spawn(3)
+    model_rng, scene_rng, align_rng = (np.random.default_rng(s) for s in seeds)
+    mp, mn = sample_object("mug", 2000, model_rng)
+    scene = make_scene("mug", "partial", scene_rng, n_points=3000)
+    model = OrientedPointDensity(0.004, 0.3, symmetry="directed").fit(mp, mn)
+    observed = OrientedPointDensity(0.004, 0.3, symmetry="directed").fit(
+        scene.positions, scene.normals
+    )
+    result = align(model, observed, rng=align_rng, viewpoint=scene.camera2world[:3, 3])
+    add, rot = errors(result.best_pose, scene.object2world, mp)
+    assert add < 0.003
+    assert rot < 3.0
+    assert np.all(np.diff(result.support) <= 0)  # with a viewpoint: ranked by support
+    with pytest.raises(InputError, match="viewpoint"):
+        align(model, observed, rng=align_rng, viewpoint=[np.nan, 0.0, 0.0])
