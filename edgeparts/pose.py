@@ -242,7 +242,8 @@ class AlignmentResult:
     ----------
     poses : ndarray of shape (k, 4, 4)
         Distinct refined model-to-scene poses, best first: by ``support`` when the search had
-        a viewpoint, by ``log_q`` otherwise.
+        a viewpoint or the model is at least half the scene's size, by ``log_q`` otherwise
+        (a part inside a larger object).
     log_q : ndarray of shape (k,)
         Monte Carlo log q(x) of each pose (Eq. 6).
     weights : ndarray of shape (k,)
@@ -409,6 +410,18 @@ def _cluster(
     return [np.array(m) for m in members]
 
 
+def _surface_gap(offsets: np.ndarray, directions: np.ndarray, axial: bool) -> np.ndarray:
+    """Distance from points to the surface (normals) or line (edges) at their neighbours.
+
+    Point-to-plane or point-to-line, so that the sampling density of the other cloud does
+    not count as misfit.
+    """
+    along = np.einsum("ij,ij->i", offsets, directions)
+    if not axial:
+        return np.abs(along)
+    return np.linalg.norm(offsets - along[:, None] * directions, axis=1)
+
+
 def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     """camera2world (4, 4) of a camera at ``eye`` looking at ``target`` (OpenCV axes)."""
     z = target - eye
@@ -440,8 +453,9 @@ def _explained(
     """Fraction of model points explained by the scene plus fraction of scene points
     explained by the model, for each model-to-scene pose.
 
-    A point is explained by the other cloud's nearest point with weight
-    exp(-d^2 / (2 tolerance^2)) if their directions agree within 45 degrees. Unlike the
+    A point is explained by the other cloud's nearest point (within 4 tolerances) with weight
+    exp(-d^2 / (2 tolerance^2)), d its point-to-plane (edges: point-to-line) distance, if
+    their directions agree within 45 degrees. Unlike the
     kernel sum of q, each point counts once, so a pose cannot win by piling the model onto
     one dense region of the scene; and the scene term makes partial views pick the pose
     that accounts for what was seen (the paper's q cannot tell a partly seen mug from its
@@ -462,6 +476,10 @@ def _explained(
     if len(idx) > max_scene:
         idx = np.sort(rng.choice(len(idx), size=max_scene, replace=False))
     sp, sd = scene_points[idx], scene_directions[idx]
+    # Points of a dominant plane (a table under the object) say little about the pose and
+    # would drown the scene term: they count a tenth.
+    scene_weight = np.where(ppf.dominant_plane(sp, sd, tolerance * 2.0, axial, rng), 0.1, 1.0)
+    scene_weight /= scene_weight.sum()
     if max_model is not None and len(model_points) > max_model:
         pick = rng.choice(len(model_points), size=max_model, replace=False)
         model_points, model_directions = model_points[pick], model_directions[pick]
@@ -470,12 +488,14 @@ def _explained(
     for k, pose in enumerate(poses):
         R, t = pose[:3, :3], pose[:3, 3]
         # Model -> scene.
-        dist, j = scene_tree.query(model_points @ R.T + t, distance_upper_bound=3 * tolerance)
+        moved = model_points @ R.T + t
+        dist, j = scene_tree.query(moved, distance_upper_bound=4 * tolerance)
         ok = np.isfinite(dist)
-        dots = np.zeros(len(dist))
-        dots[ok] = np.einsum("ij,ij->i", model_directions[ok] @ R.T, scene_directions[j[ok]])
+        jj = np.where(ok, j, 0)
+        dots = np.einsum("ij,ij->i", model_directions @ R.T, scene_directions[jj])
         agree = (np.abs(dots) if axial else dots) > cos_max
-        a = np.where(ok & agree, np.exp(-0.5 * (np.where(ok, dist, 0.0) / tolerance) ** 2), 0.0)
+        gap = _surface_gap(moved - scene_points[jj], scene_directions[jj], axial)
+        a = np.where(ok & agree, np.exp(-0.5 * (gap / tolerance) ** 2), 0.0)
         if camera is not None and not axial:
             seen = visible_points(
                 model_points @ R.T + t,
@@ -487,13 +507,14 @@ def _explained(
             a = a[seen] if seen.any() else np.zeros(1)
         # Scene -> model, in the model frame.
         local = (sp - t) @ R
-        dist, j = model_tree.query(local, distance_upper_bound=3 * tolerance)
+        dist, j = model_tree.query(local, distance_upper_bound=4 * tolerance)
         ok = np.isfinite(dist)
-        dots = np.zeros(len(dist))
-        dots[ok] = np.einsum("ij,ij->i", sd[ok] @ R, model_directions[j[ok]])
+        jj = np.where(ok, j, 0)
+        dots = np.einsum("ij,ij->i", sd @ R, model_directions[jj])
         agree = (np.abs(dots) if axial else dots) > cos_max
-        b = np.where(ok & agree, np.exp(-0.5 * (np.where(ok, dist, 0.0) / tolerance) ** 2), 0.0)
-        out[k] = float(np.mean(a)) + float(np.mean(b))
+        gap = _surface_gap(local - model_points[jj], model_directions[jj], axial)
+        b = np.where(ok & agree, np.exp(-0.5 * (gap / tolerance) ** 2), 0.0)
+        out[k] = float(np.mean(a)) + float(np.sum(b * scene_weight))
     return out
 
 
@@ -563,7 +584,7 @@ def align(
     n_icp = min(len(mp), 600)
     sub = rng.choice(len(mp), size=n_icp, replace=False) if len(mp) > n_icp else np.arange(len(mp))
     tree = cKDTree(sp)
-    end = max(2.0 * scene.position_bandwidth, step / 3.0)
+    end = max(scene.position_bandwidth, step / 4.0)
     # Cluster the hypotheses (Drost et al.): a pose many reference points vote for is
     # likely, whatever its local score; refine the best member of the biggest clusters.
     clusters = _cluster(hypotheses, votes, mp.mean(axis=0), 2.0 * step, 2.0 * opts.angle_step)
@@ -616,11 +637,12 @@ def align(
         max_scene=4000,
         viewpoint=view,
     )
-    # With a viewpoint (a partial view), what the camera saw decides; otherwise q (Eq. 6),
-    # which judges a part inside a larger object better than explained fractions do.
-    order = (
-        np.lexsort((-log_q, -explained)) if view is not None else np.lexsort((-explained, -log_q))
-    )
+    # With a viewpoint (a partial view), what the camera saw decides; for a part inside a
+    # larger object q (Eq. 6) judges the fit better than explained fractions do.
+    # Likewise for a whole object against a scene of about its size.
+    scene_diameter = 2.0 * float(np.max(np.linalg.norm(sp - sp.mean(0), axis=1)))
+    by_support = view is not None or diameter >= 0.5 * scene_diameter
+    order = np.lexsort((-log_q, -explained)) if by_support else np.lexsort((-explained, -log_q))
     keep = _distinct(refined, order, step / 2.0, math.radians(4.0), opts.n_modes)
     poses, log_q, support = refined[keep], log_q[keep], explained[keep]
     finite = np.isfinite(log_q)

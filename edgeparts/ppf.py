@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["ModelFeatures", "rotations_to_x", "voxel_sample"]
+__all__ = ["ModelFeatures", "dominant_plane", "rotations_to_x", "voxel_sample"]
 
 _MAX_SCENE_POINTS = 2500
 _MAX_MODEL_POINTS = 500
@@ -55,6 +55,36 @@ def voxel_sample(
     keys = np.column_stack([cells, cls])
     _, first = np.unique(keys, axis=0, return_index=True)
     return np.sort(perm[first])
+
+
+def dominant_plane(
+    points: np.ndarray,
+    directions: np.ndarray,
+    step: float,
+    axial: bool,
+    rng: np.random.Generator,
+    *,
+    trials: int = 60,
+    min_share: float = 0.4,
+) -> np.ndarray:
+    """Mask of the points on the scene's dominant plane, if it holds >= ``min_share``.
+
+    RANSAC over planes through a point with its own normal (directed normals only; edges
+    have no normals, so the mask is empty for axial data). Inliers lie within ``step / 2``
+    of the plane with normals within 15 degrees of its normal.
+    """
+    none = np.zeros(len(points), dtype=bool)
+    if axial or len(points) < 10:
+        return none
+    best, best_count = none, 0
+    cos_tol = math.cos(math.radians(15.0))
+    for i in rng.integers(0, len(points), size=trials):
+        n = directions[i]
+        inliers = (np.abs((points - points[i]) @ n) < step / 2) & (directions @ n > cos_tol)
+        count = int(inliers.sum())
+        if count > best_count:
+            best, best_count = inliers, count
+    return best if best_count >= min_share * len(points) else none
 
 
 def rotations_to_x(n: np.ndarray) -> np.ndarray:
@@ -99,6 +129,9 @@ class ModelFeatures:
         Transforms moving each model point to the origin with its (signed) direction on x.
     diameter : float, metres
         Largest pair distance.
+    vote_weights : ndarray of shape (p,)
+        Weight of each pair's vote, 1 / sqrt(pairs sharing its feature): rare features
+        (a handle) outvote common ones (a body of revolution).
     """
 
     points: np.ndarray
@@ -111,6 +144,7 @@ class ModelFeatures:
     phi: np.ndarray
     frames: np.ndarray
     diameter: float
+    vote_weights: np.ndarray | None = None
 
     @property
     def n_angle_bins(self) -> int:
@@ -164,9 +198,13 @@ class ModelFeatures:
         start = np.searchsorted(keys, keys, side="left")
         rank = np.arange(len(keys)) - start
         sel = rank < _MAX_PAIRS_PER_KEY
+        # Rare features say more about the pose than common ones (a mug's handle against its
+        # body): each kept pair votes 1 / (pairs sharing its feature)^(1/2).
+        frequency = np.searchsorted(keys, keys, side="right") - start
         object.__setattr__(self, "keys", keys[sel])
         object.__setattr__(self, "first", i[sel])
         object.__setattr__(self, "phi", phi[sel])
+        object.__setattr__(self, "vote_weights", 1.0 / np.sqrt(frequency[sel]))
         return self
 
     def _features(self, p1, n1, p2, n2, basis, ref):
@@ -229,7 +267,11 @@ class ModelFeatures:
         n_ref = min(n_references, len(sp))
         if len(self.keys) == 0 or n_ref == 0:
             return np.zeros((0, 4, 4)), np.zeros(0)
-        refs = np.sort(rng.choice(len(sp), size=n_ref, replace=False))
+        # Reference points come mostly from off the scene's dominant plane (a table under
+        # the object): it holds no information about the pose and can swamp the votes.
+        on_plane = dominant_plane(sp, sd, step, self.axial, rng)
+        p_ref = np.where(on_plane, 0.1, 1.0)
+        refs = np.sort(rng.choice(len(sp), size=n_ref, replace=False, p=p_ref / p_ref.sum()))
         R_ref = rotations_to_x(sd[refs])
         ref_frames = np.zeros((n_ref, 1, 4, 4))
         ref_frames[:, 0, :3, :3] = R_ref
@@ -269,19 +311,20 @@ class ModelFeatures:
             pair = lo[which] + offsets
             local_ref = r_idx[which] - c0
             first = self.first[pair]
-            acc = np.zeros(len(rows) * per_ref, dtype=np.int64)
+            acc = np.zeros(len(rows) * per_ref)
+            weights = self.vote_weights[pair] if self.vote_weights is not None else None
             for s in range(n_sign):
                 alpha = np.mod(phi_s[which] - self.phi[pair, s], 2 * math.pi)
                 a_bin = np.minimum((alpha / (2 * math.pi) * n_alpha).astype(np.int64), n_alpha - 1)
                 key = ((local_ref * m + first) * n_sign + s) * n_alpha + a_bin
-                acc += np.bincount(key, minlength=len(acc))
+                acc += np.bincount(key, weights=weights, minlength=len(acc))
             acc = acc.reshape(len(rows), per_ref)
             k = min(keep, per_ref)
             top = np.argpartition(-acc, k - 1, axis=1)[:, :k]
             for li, r in enumerate(rows):
                 for cell in top[li]:
                     n_votes = acc[li, cell]
-                    if n_votes == 0:
+                    if n_votes <= 0:
                         continue
                     a_bin = cell % n_alpha
                     s = (cell // n_alpha) % n_sign
