@@ -39,6 +39,7 @@ __all__ = [
     "CandidateSpec",
     "RankingReport",
     "Rejection",
+    "TransferResult",
     "TransferredGrasps",
     "cut_part",
     "generality",
@@ -152,7 +153,9 @@ def generate_candidates(
         model = library[oi]
         radius = float(rng.uniform(0.0, diameters[oi]))
         grasps = model.grasps
-        assert grasps is not None  # check_learnable guarantees it
+        if grasps is None:  # pragma: no cover - check_learnable refuses such libraries
+            msg = f"Object {model.name!r} has no successful grasps."
+            raise InputError(msg)
         centre = grasps.sample(1, rng=rng)[0][0]
         part = cut_part(model, centre, radius, min_points=min_points)
         if isinstance(part, Rejection):
