@@ -302,6 +302,9 @@ def test_task_error_reaches_the_caller_with_its_index(workers):
         assert time.monotonic() - start < 4.0
 
 
+# CPython 3.11's pool manager thread may raise InvalidStateError when it marks an already
+# cancelled future broken after its workers are terminated; the interrupt still works.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 def test_keyboard_interrupt_stops_the_workers_without_waiting():
     delivered = []
 
