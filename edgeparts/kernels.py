@@ -27,13 +27,12 @@ densities are normalised over the whole sphere, counting d and -d (q and -q) sep
 
 from __future__ import annotations
 
-import enum
 import math
 
 import numpy as np
 from scipy import integrate, special
 
-from edgeparts.errors import InputError
+from edgeparts.errors import Choice, InputError
 
 __all__ = [
     "KernelFamily",
@@ -50,38 +49,26 @@ __all__ = [
 ]
 
 
-class KernelFamily(enum.StrEnum):
+class KernelFamily(Choice):
     """Which kernels a density uses (see the module docstring)."""
 
     PAPER = "paper"
     NUKLEI = "nuklei"
 
     @classmethod
-    def parse(cls, value: object) -> KernelFamily:
-        """Return the family named by ``value`` (an instance or its string value)."""
-        try:
-            return cls(str(value))
-        except ValueError:
-            valid = ", ".join(repr(m.value) for m in cls)
-            msg = f"Unknown kernel family {value!r}; valid families are {valid}."
-            raise InputError(msg) from None
+    def _names(cls) -> tuple[str, str]:
+        return ("kernel family", "families")
 
 
-class Symmetry(enum.StrEnum):
+class Symmetry(Choice):
     """Whether a direction d and its opposite -d are the same point (edges) or not (normals)."""
 
     DIRECTED = "directed"
     AXIAL = "axial"
 
     @classmethod
-    def parse(cls, value: object) -> Symmetry:
-        """Return the symmetry named by ``value`` (an instance or its string value)."""
-        try:
-            return cls(str(value))
-        except ValueError:
-            valid = ", ".join(repr(m.value) for m in cls)
-            msg = f"Unknown direction symmetry {value!r}; valid values are {valid}."
-            raise InputError(msg) from None
+    def _names(cls) -> tuple[str, str]:
+        return ("direction symmetry", "values")
 
 
 def check_bandwidths(

@@ -26,7 +26,6 @@ lengths are metres and all angles radians.
 
 from __future__ import annotations
 
-import enum
 import math
 import numbers
 from dataclasses import dataclass
@@ -35,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from edgeparts import geometry
-from edgeparts.errors import InputError
+from edgeparts.errors import Choice, InputError
 from edgeparts.synthetic import perturb, sample_bracket, sample_mug
 
 __all__ = [
@@ -92,24 +91,18 @@ _MAX_SLOPE = math.tan(math.radians(85.0))  # cap of the slope-scaled depth bias
 _MAX_FIELD_OF_VIEW = math.tan(math.radians(80.0))  # |x/z| and |y/z| beyond this: off the image
 
 
-class SceneObject(enum.StrEnum):
+class SceneObject(Choice):
     """The analytic objects a scene can show (see :mod:`edgeparts.synthetic`)."""
 
     MUG = "mug"
     BRACKET = "bracket"
 
     @classmethod
-    def parse(cls, value: object) -> SceneObject:
-        """Return the object named by ``value`` (an instance or its string value)."""
-        try:
-            return cls(str(value))
-        except ValueError:
-            valid = ", ".join(repr(m.value) for m in cls)
-            msg = f"Unknown object_name {value!r}; valid objects are {valid}."
-            raise InputError(msg) from None
+    def _names(cls) -> tuple[str, str]:
+        return ("object_name", "objects")
 
 
-class SceneSetting(enum.StrEnum):
+class SceneSetting(Choice):
     """How much of the object a scene shows, and what else (see the module docstring)."""
 
     FULL = "full"
@@ -117,14 +110,8 @@ class SceneSetting(enum.StrEnum):
     PARTIAL_TABLE = "partial+table"
 
     @classmethod
-    def parse(cls, value: object) -> SceneSetting:
-        """Return the setting named by ``value`` (an instance or its string value)."""
-        try:
-            return cls(str(value))
-        except ValueError:
-            valid = ", ".join(repr(m.value) for m in cls)
-            msg = f"Unknown setting {value!r}; valid settings are {valid}."
-            raise InputError(msg) from None
+    def _names(cls) -> tuple[str, str]:
+        return ("setting", "settings")
 
 
 # --------------------------------------------------------------------------- validation
