@@ -207,9 +207,7 @@ class _KernelDensity:
             Indices into ``positions_``.
         """
         self._check_fitted()
-        if not isinstance(rng, np.random.Generator):
-            msg = f"Expected rng to be a numpy.random.Generator, got {type(rng).__name__}."
-            raise InputError(msg)
+        geometry.check_rng(rng)
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             msg = f"Expected the number of samples to be an integer >= 0, got {n!r}."
             raise InputError(msg)

@@ -21,6 +21,8 @@ Unit inputs are accepted within ``atol = 1e-6`` and renormalised.
 
 from __future__ import annotations
 
+import math
+import numbers
 import operator
 
 import numpy as np
@@ -29,8 +31,9 @@ from edgeparts.errors import InputError
 
 # fmt: off
 __all__ = [
-    "canonical_quaternions", "check_directions", "check_positions", "check_quaternions",
-    "check_transforms", "check_weights", "compose_pq", "concatenate_transforms", "invert_pq",
+    "canonical_quaternions", "check_count", "check_directions", "check_positions",
+    "check_quaternions", "check_rng", "check_scalar", "check_transforms", "check_weights",
+    "compose_pq", "concatenate_transforms", "invert_pq",
     "invert_transforms", "matrix_from_quaternion", "matrix_from_rotvec", "pq_from_transform",
     "quaternion_angle", "quaternion_conjugate", "quaternion_from_matrix", "quaternion_from_rotvec",
     "quaternion_multiply", "random_directions", "random_quaternions", "rotate_vectors",
@@ -150,13 +153,39 @@ def _count(n: object, name: str = "n") -> int:
     return count
 
 
-def _check_rng(rng: object) -> None:
+def check_rng(rng: object) -> np.random.Generator:
+    """Return ``rng`` if it is a ``numpy.random.Generator``, else raise ``InputError``."""
     if not isinstance(rng, np.random.Generator):
         msg = (
             f"Expected rng to be a numpy.random.Generator, got {type(rng).__name__}; "
             "create one with np.random.default_rng(seed)."
         )
         raise InputError(msg)
+    return rng
+
+
+def check_count(n: object, name: str = "n") -> int:
+    """Return ``n`` as an int if it is an integer >= 1 (not a bool), else raise."""
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or int(n) < 1:
+        msg = f"Expected {name} to be a positive integer, got {n!r}."
+        raise InputError(msg)
+    return int(n)
+
+
+def check_scalar(
+    name: str, value: object, unit: str = "metres or radians", *, allow_zero: bool = False
+) -> float:
+    """Return ``value`` as a float if it is finite and > 0 (>= 0 with ``allow_zero``)."""
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        number = float("nan")
+    ok = number >= 0.0 if allow_zero else number > 0.0
+    if not (math.isfinite(number) and ok):
+        valid = "a finite number >= 0" if allow_zero else "a finite number > 0"
+        msg = f"Expected {name} to be {valid} ({unit}), got {value!r}."
+        raise InputError(msg)
+    return number
 
 
 def check_positions(positions, name: str = "positions") -> np.ndarray:
@@ -521,7 +550,7 @@ def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
     ndarray of shape (n, 4)
     """
     n = _count(n)
-    _check_rng(rng)
+    check_rng(rng)
     u1, u2, u3 = rng.random((3, n))
     a, b = np.sqrt(1.0 - u1), np.sqrt(u1)
     t2, t3 = 2 * np.pi * u2, 2 * np.pi * u3
@@ -541,7 +570,7 @@ def random_directions(n: int, rng: np.random.Generator) -> np.ndarray:
     ndarray of shape (n, 3)
     """
     n = _count(n)
-    _check_rng(rng)
+    check_rng(rng)
     z, phi = rng.uniform(-1.0, 1.0, n), rng.uniform(0.0, 2 * np.pi, n)
     r = np.sqrt(1.0 - z * z)
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)

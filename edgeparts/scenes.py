@@ -27,7 +27,6 @@ lengths are metres and all angles radians.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,36 +116,6 @@ class SceneSetting(Choice):
 # --------------------------------------------------------------------------- validation
 
 
-def _check_rng(rng: object) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        msg = (
-            f"Expected rng to be a numpy.random.Generator, got {type(rng).__name__}; "
-            "create one with np.random.default_rng(seed)."
-        )
-        raise InputError(msg)
-    return rng
-
-
-def _check_count(name: str, n: object) -> int:
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or int(n) < 1:
-        msg = f"Expected {name} to be a positive integer, got {n!r}."
-        raise InputError(msg)
-    return int(n)
-
-
-def _check_scalar(name: str, value: object, unit: str, *, allow_zero: bool = False) -> float:
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        number = float("nan")
-    ok = number >= 0.0 if allow_zero else number > 0.0
-    if not (math.isfinite(number) and ok):
-        valid = "a finite number >= 0" if allow_zero else "a finite number > 0"
-        msg = f"Expected {name} to be {valid} ({unit}), got {value!r}."
-        raise InputError(msg)
-    return number
-
-
 def _check_transform(name: str, a2b: object) -> FloatArray:
     try:
         arr = np.asarray(a2b, dtype=np.float64)
@@ -208,7 +177,7 @@ def random_camera(
     InputError
         On a bad ``target``, ``distance``, ``elevation`` or ``rng``.
     """
-    rng = _check_rng(rng)
+    rng = geometry.check_rng(rng)
     try:
         goal = np.asarray(target, dtype=np.float64)
     except (TypeError, ValueError):
@@ -216,7 +185,7 @@ def random_camera(
     if goal.shape != (3,) or not np.all(np.isfinite(goal)):
         msg = f"Expected target to be a finite point of shape (3,), metres, got {target!r}."
         raise InputError(msg)
-    dist = _check_scalar("distance", distance, "metres")
+    dist = geometry.check_scalar("distance", distance, "metres")
     try:
         low, high = (float(e) for e in elevation)
     except (TypeError, ValueError):
@@ -312,8 +281,8 @@ def visible_points(
         msg = f"Expected as many normals as positions, got {len(nrm)} and {len(p)}."
         raise InputError(msg)
     cam2world = _check_transform("camera2world", camera2world)
-    pixel = _check_scalar("pixel_size", pixel_size, "radians")
-    tolerance = _check_scalar("depth_tolerance", depth_tolerance, "metres", allow_zero=True)
+    pixel = geometry.check_scalar("pixel_size", pixel_size, "radians")
+    tolerance = geometry.check_scalar("depth_tolerance", depth_tolerance, "metres", allow_zero=True)
 
     rotation, centre = cam2world[:3, :3], cam2world[:3, 3]
     pc = (p - centre) @ rotation  # world -> camera: R^T (p - c), row-wise
@@ -382,9 +351,9 @@ def sample_table(
     InputError
         On a bad ``n``, ``rng``, ``size`` or ``height``.
     """
-    n = _check_count("n", n)
-    rng = _check_rng(rng)
-    side = _check_scalar("size", size, "metres")
+    n = geometry.check_count(n, "n")
+    rng = geometry.check_rng(rng)
+    side = geometry.check_scalar("size", size, "metres")
     try:
         z = float(height)
     except (TypeError, ValueError):
@@ -542,10 +511,10 @@ def make_scene(
     """
     name = SceneObject.parse(object_name)
     mode = SceneSetting.parse(setting)
-    rng = _check_rng(rng)
-    n_points = _check_count("n_points", n_points)
-    sigma_p = _check_scalar("position_noise", position_noise, "metres", allow_zero=True)
-    sigma_a = _check_scalar("angle_noise", angle_noise, "radians", allow_zero=True)
+    rng = geometry.check_rng(rng)
+    n_points = geometry.check_count(n_points, "n_points")
+    sigma_p = geometry.check_scalar("position_noise", position_noise, "metres", allow_zero=True)
+    sigma_a = geometry.check_scalar("angle_noise", angle_noise, "radians", allow_zero=True)
 
     translation = _translation(rng.uniform(-_TRANSLATION_RANGE, _TRANSLATION_RANGE, 3))
     if mode is SceneSetting.FULL:

@@ -21,7 +21,6 @@ random numbers takes an explicit ``rng: numpy.random.Generator``.
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Callable
 
 import numpy as np
@@ -55,39 +54,6 @@ _PIN_LENGTH = 0.025
 
 
 # --------------------------------------------------------------------------- validation
-
-
-def _check_rng(rng: object) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        msg = (
-            "Expected rng to be a numpy.random.Generator (e.g. np.random.default_rng(seed)), "
-            f"got {type(rng).__name__}."
-        )
-        raise InputError(msg)
-    return rng
-
-
-def _check_count(n: object) -> int:
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
-        msg = f"Expected the number of points n to be a positive integer, got {n!r}."
-        raise InputError(msg)
-    if n < 1:
-        msg = f"Expected the number of points n to be a positive integer, got {n}."
-        raise InputError(msg)
-    return int(n)
-
-
-def _check_scalar(name: str, value: object, *, allow_zero: bool) -> float:
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        number = float("nan")
-    bound_ok = number >= 0.0 if allow_zero else number > 0.0
-    if not (np.isfinite(number) and bound_ok):
-        valid = "a finite number >= 0" if allow_zero else "a finite number > 0"
-        msg = f"Expected {name} to be {valid} (metres or radians), got {value!r}."
-        raise InputError(msg)
-    return number
 
 
 def _check_batch(name: str, array: ArrayLike, width: int) -> FloatArray:
@@ -292,14 +258,14 @@ def sample_mug(
         If ``n`` is not a positive integer, ``rng`` is not a Generator or the geometry is
         impossible.
     """
-    n = _check_count(n)
-    rng = _check_rng(rng)
-    ro = _check_scalar("outer_radius", outer_radius, allow_zero=False)
-    ri = _check_scalar("inner_radius", inner_radius, allow_zero=False)
-    h = _check_scalar("height", height, allow_zero=False)
-    b = _check_scalar("bottom", bottom, allow_zero=False)
-    big = _check_scalar("handle_major_radius", handle_major_radius, allow_zero=False)
-    small = _check_scalar("handle_minor_radius", handle_minor_radius, allow_zero=False)
+    n = geometry.check_count(n, "the number of points n")
+    rng = geometry.check_rng(rng)
+    ro = geometry.check_scalar("outer_radius", outer_radius, allow_zero=False)
+    ri = geometry.check_scalar("inner_radius", inner_radius, allow_zero=False)
+    h = geometry.check_scalar("height", height, allow_zero=False)
+    b = geometry.check_scalar("bottom", bottom, allow_zero=False)
+    big = geometry.check_scalar("handle_major_radius", handle_major_radius, allow_zero=False)
+    small = geometry.check_scalar("handle_minor_radius", handle_minor_radius, allow_zero=False)
     if ri >= ro:
         msg = f"Expected inner_radius < outer_radius, got {ri} >= {ro} (metres)."
         raise InputError(msg)
@@ -375,8 +341,8 @@ def sample_bracket(n: int, rng: np.random.Generator) -> tuple[FloatArray, FloatA
     InputError
         If ``n`` is not a positive integer or ``rng`` is not a Generator.
     """
-    n = _check_count(n)
-    rng = _check_rng(rng)
+    n = geometry.check_count(n, "the number of points n")
+    rng = geometry.check_rng(rng)
     hx, hy, hz = _BOX_HALF
     boss_hole = (_BOSS_BASE, _BOSS_RADIUS)
     pin_hole = (_PIN_BASE, _PIN_RADIUS)
@@ -470,8 +436,8 @@ def surface_grasps(
     """
     p = _check_batch("positions", positions, 3)
     nrm = _check_unit_rows("normals", normals, 3, p.shape[0])
-    rng = _check_rng(rng)
-    distance = _check_scalar("offset", offset, allow_zero=True)
+    rng = geometry.check_rng(rng)
+    distance = geometry.check_scalar("offset", offset, allow_zero=True)
     z = -nrm
     u, v = _perpendicular_basis(z)
     roll = rng.uniform(0.0, _TWO_PI, int(p.shape[0]))[:, None]
@@ -520,9 +486,9 @@ def perturb(
     """
     p = _check_batch("positions", positions, 3)
     d = _check_unit_rows("directions", directions, 3, p.shape[0])
-    rng = _check_rng(rng)
-    sigma_p = _check_scalar("position_noise", position_noise, allow_zero=True)
-    sigma_a = _check_scalar("angle_noise", angle_noise, allow_zero=True)
+    rng = geometry.check_rng(rng)
+    sigma_p = geometry.check_scalar("position_noise", position_noise, allow_zero=True)
+    sigma_a = geometry.check_scalar("angle_noise", angle_noise, allow_zero=True)
     count = int(p.shape[0])
     noisy_p = p + rng.normal(0.0, sigma_p, (count, 3))
     u, v = _perpendicular_basis(d)
@@ -573,9 +539,9 @@ def perturb_poses(
     """
     p = _check_batch("positions", positions, 3)
     q = _check_unit_rows("quaternions", quaternions, 4, p.shape[0])
-    rng = _check_rng(rng)
-    sigma_p = _check_scalar("position_noise", position_noise, allow_zero=True)
-    sigma_a = _check_scalar("angle_noise", angle_noise, allow_zero=True)
+    rng = geometry.check_rng(rng)
+    sigma_p = geometry.check_scalar("position_noise", position_noise, allow_zero=True)
+    sigma_a = geometry.check_scalar("angle_noise", angle_noise, allow_zero=True)
     count = int(p.shape[0])
     noisy_p = p + rng.normal(0.0, sigma_p, (count, 3))
     axis = rng.normal(size=(count, 3))
