@@ -135,6 +135,40 @@ def test_powered_samples_concentrate_as_c_grows():
         powered_pose_samples(result.scorer, result.poses, c=0.0, n_samples=4, rng=rng)
 
 
+def test_powered_sample_weights_integrate_q_c_over_the_window():
+    # Reference: plain Monte Carlo, uniform over the window (a 6-D ellipsoid of radius 4
+    # nominal widths in the mode's local coordinates). The mean importance weight must
+    # estimate the same integral of q^c: Eq. 12 compares these masses across parts.
+    rng = np.random.default_rng(8)
+    model, scene, _ = scene_of(sample_bracket, rng, n_model=800, n_scene=1200)
+    result = align(model, scene, rng=rng)
+    scorer, mode, c, window = result.scorer, result.poses[:1], 5.0, 4.0
+    h2 = scorer.scene.position_bandwidth**2 + scorer.model.position_bandwidth**2
+    ps = np.sqrt(3 * h2 / c)
+    pts = scorer.model.positions_
+    rs = min(np.pi / 4, ps / np.sqrt(np.mean(np.sum((pts - pts.mean(0)) ** 2, axis=1))))
+    nominal = np.array([rs, rs, rs, ps, ps, ps])
+    g = np.random.default_rng(1)
+    d = g.normal(size=(4000, 6))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    x = d * (g.random(4000) ** (1 / 6))[:, None] * window * nominal
+    R = geometry.matrix_from_rotvec(x[:, :3])
+    local = np.tile(np.eye(4), (4000, 1, 1))
+    local[:, :3, :3] = R
+    local[:, :3, 3] = pts.mean(0) - R @ pts.mean(0) + x[:, 3:]
+    q_c = np.exp(c * scorer.log_q(mode[0] @ local))
+    volume = np.pi**3 / 6 * window**6 * np.prod(nominal)
+    reference = np.log(q_c.mean() * volume)  # relative standard error ~2.5%
+    for seed in range(2):
+        _, log_w = powered_pose_samples(
+            scorer, mode, c=c, n_samples=256, rng=np.random.default_rng(seed), window=window
+        )
+        estimate = np.log(np.mean(np.exp(log_w)))
+        assert abs(estimate - reference) < 0.25  # measured within 0.1 at 512 draws
+    with pytest.raises(InputError, match="window radius"):
+        powered_pose_samples(scorer, mode, c=c, n_samples=4, rng=rng, window=0.0)
+
+
 def test_rotations_to_x_and_voxel_sampling():
     rng = np.random.default_rng(9)
     n = geometry.random_directions(500, rng)
