@@ -1,0 +1,691 @@
+"""Triangle meshes of the simulated objects: generators, OBJ/URDF files and PyBullet bodies.
+
+The paper's simulated experiment (Sec. V-A, Fig. 3) uses four objects: a goblet, a mug with
+a handle, a teapot with a spout and a handle, and a wine glass. They are generated here as
+surfaces of revolution of a closed 2-D profile (the inner wall of a vessel is part of the
+profile, so cavities are real) plus swept tubes along a centreline (handles, spout).
+
+Conventions
+-----------
+- Object frame: the base centre at the origin, z up, the axis of revolution is z; metres.
+- Faces are counter-clockwise seen from outside, so face normals point outward and the
+  signed volume of a closed mesh is positive.
+- A mesh may be a *union of closed shells* that interpenetrate (a handle whose ends are
+  buried in the wall of the mug). Each shell is watertight and outward; the parts of a shell
+  inside another shell are internal surfaces. :func:`edgeparts.sim.surface.sample_surface`
+  drops samples on them, :meth:`Mesh.area` and :meth:`Mesh.volume` count them (the overlap is
+  about 1 % of the mug's area and volume).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from numpy.typing import ArrayLike
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from edgeparts.errors import FileFormatError, InputError
+from edgeparts.geometry import (
+    check_count,
+    check_positions,
+    check_transforms,
+    quaternion_from_matrix,
+    xyzw_from_wxyz,
+)
+from edgeparts.io.files import write_text_atomic
+
+# fmt: off
+__all__ = [
+    "OBJECTS", "Mesh", "add_to_world", "goblet", "load_mesh", "make_object", "mug",
+    "pybullet_mug", "read_obj", "teapot", "wine_glass", "write_obj",
+]
+# fmt: on
+
+_MM = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A triangle mesh in its object frame.
+
+    Parameters
+    ----------
+    name : str
+    vertices : array_like of shape (n, 3), metres
+    faces : array_like of shape (m, 3), int
+        Vertex indices, counter-clockwise seen from outside (normals point outward).
+
+    Both arrays are stored read-only (float64 and int64).
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+
+    def __post_init__(self) -> None:
+        vertices = np.array(check_positions(self.vertices, "mesh vertices"), dtype=np.float64)
+        faces = np.asarray(self.faces)
+        if faces.size == 0:
+            faces = faces.reshape(0, 3)
+        if faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu":
+            msg = (
+                f"Expected mesh faces as integers of shape (m, 3), got {faces.dtype} {faces.shape}."
+            )
+            raise InputError(msg)
+        faces = np.array(faces, dtype=np.int64)
+        if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+            msg = (
+                f"Expected mesh face indices in [0, {len(vertices)}), got "
+                f"[{faces.min()}, {faces.max()}]."
+            )
+            raise InputError(msg)
+        vertices.flags.writeable = False
+        faces.flags.writeable = False
+        object.__setattr__(self, "vertices", vertices)
+        object.__setattr__(self, "faces", faces)
+
+    def __repr__(self) -> str:
+        return f"Mesh({self.name!r}, {len(self.vertices)} vertices, {len(self.faces)} faces)"
+
+    def _corners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v = self.vertices[self.faces]
+        return v[:, 0], v[:, 1], v[:, 2]
+
+    def face_areas(self) -> np.ndarray:
+        """Return the area of every face, ndarray of shape (m,), square metres."""
+        a, b, c = self._corners()
+        return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+    @property
+    def area(self) -> float:
+        """Total surface area, square metres (internal surfaces of a union included)."""
+        return float(self.face_areas().sum())
+
+    @property
+    def volume(self) -> float:
+        """Signed volume, cubic metres: > 0 for a closed outward mesh (overlaps count twice)."""
+        a, b, c = self._corners()
+        o = self.vertices.mean(axis=0) if len(self.vertices) else np.zeros(3)
+        return float(np.einsum("ij,ij->i", a - o, np.cross(b - o, c - o)).sum() / 6.0)
+
+    def centre_of_mass(self) -> np.ndarray:
+        """Centre of mass of the enclosed solid with uniform density.
+
+        Returns
+        -------
+        ndarray of shape (3,), metres
+            The volume-weighted mean of the centroids of the signed tetrahedra spanned by
+            each face and a reference point.
+
+        Raises
+        ------
+        InputError
+            If the mesh encloses no volume (open or empty).
+        """
+        a, b, c = self._corners()
+        o = self.vertices.mean(axis=0) if len(self.vertices) else np.zeros(3)
+        vols = np.einsum("ij,ij->i", a - o, np.cross(b - o, c - o)) / 6.0
+        total = vols.sum()
+        size = float(np.ptp(self.vertices, axis=0).max()) if len(self.vertices) else 0.0
+        if not abs(total) > 1e-9 * size**3:
+            msg = f"Mesh {self.name!r} encloses no volume; it has no centre of mass."
+            raise InputError(msg)
+        return o + (vols[:, None] * (a + b + c - 3.0 * o)).sum(axis=0) / (4.0 * total)
+
+    def max_radius(self, centre: np.ndarray | None = None) -> float:
+        """Largest distance from ``centre`` to a vertex (GraspIt's torque scale), metres.
+
+        Parameters
+        ----------
+        centre : array_like of shape (3,), metres, optional
+            Defaults to :meth:`centre_of_mass`.
+        """
+        if centre is None:
+            centre = self.centre_of_mass()
+        c = check_positions(np.reshape(centre, (1, -1)), "centre")[0]
+        return float(np.linalg.norm(self.vertices - c, axis=1).max(initial=0.0))
+
+    def face_normals(self) -> np.ndarray:
+        """Unit outward normal of every face, ndarray of shape (m, 3); zero for degenerate faces."""
+        a, b, c = self._corners()
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n, axis=1, keepdims=True)
+        return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0.0)
+
+    def vertex_normals(self) -> np.ndarray:
+        """Area-weighted mean of the adjacent face normals, ndarray of shape (n, 3), unit."""
+        a, b, c = self._corners()
+        n = np.cross(b - a, c - a)
+        out = np.zeros_like(self.vertices)
+        for k in range(3):
+            np.add.at(out, self.faces[:, k], n)
+        norm = np.linalg.norm(out, axis=1, keepdims=True)
+        return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0.0)
+
+    def is_watertight(self) -> bool:
+        """True if every edge is shared by exactly two faces with opposite orientation."""
+        if len(self.faces) == 0:
+            return False
+        edges = self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        n = len(self.vertices)
+        directed = edges[:, 0] * n + edges[:, 1]
+        reverse = edges[:, 1] * n + edges[:, 0]
+        if len(np.unique(directed)) != len(directed):
+            return False
+        return bool(np.isin(reverse, directed).all())
+
+    def shell_labels(self) -> np.ndarray:
+        """Connected component of every face (faces sharing a vertex), ndarray (m,) int64."""
+        m = len(self.faces)
+        rows = np.repeat(np.arange(m), 3)
+        graph = coo_matrix((np.ones(3 * m), (rows, self.faces.ravel())), (m, len(self.vertices)))
+        bipartite = (graph @ graph.T).tocsr()
+        return connected_components(bipartite, directed=False)[1].astype(np.int64)
+
+    def winding_numbers(self, points: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
+        """Generalised winding number of the surface around each point.
+
+        Parameters
+        ----------
+        points : array_like of shape (k, 3), metres
+        faces : ndarray of int, optional
+            Indices of the faces to use (e.g. one shell); all faces by default.
+
+        Returns
+        -------
+        ndarray of shape (k,)
+            About 1 inside a closed outward shell, 0 outside (the sum of the solid angles of
+            the faces over 4 pi).
+        """
+        p = check_positions(points, "points")
+        tri = self.vertices[self.faces if faces is None else self.faces[faces]]
+        out = np.zeros(len(p))
+        step = max(1, 1_000_000 // max(1, len(tri)))
+        for s in range(0, len(p), step):
+            q = p[s : s + step, None, :]
+            (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (
+                np.moveaxis(tri[None, :, k, :] - q, -1, 0) for k in range(3)
+            )
+            la = np.sqrt(ax * ax + ay * ay + az * az)
+            lb = np.sqrt(bx * bx + by * by + bz * bz)
+            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+            det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+            dots = (
+                la * lb * lc
+                + (ax * bx + ay * by + az * bz) * lc
+                + (bx * cx + by * cy + bz * cz) * la
+                + (cx * ax + cy * ay + cz * az) * lb
+            )
+            out[s : s + step] = np.arctan2(det, dots).sum(axis=1) / (2.0 * math.pi)
+        return out
+
+    def transformed(self, a2b: np.ndarray) -> Mesh:
+        """Return the mesh moved by the rigid transform ``a2b`` (array of shape (4, 4))."""
+        T = check_transforms(np.reshape(a2b, (1, 4, 4)), "transform a2b")[0]
+        return Mesh(self.name, self.vertices @ T[:3, :3].T + T[:3, 3], self.faces)
+
+
+# --- generators -------------------------------------------------------------------------
+
+
+def _oriented(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Flip the faces of a closed genus-0 shell if its signed volume is negative."""
+    a, b, c = (vertices[faces[:, k]] - vertices.mean(axis=0) for k in range(3))
+    vol = np.einsum("ij,ij->i", a, np.cross(b, c)).sum()
+    return faces if vol > 0.0 else faces[:, ::-1].copy()
+
+
+def _revolve(profile: np.ndarray, segments: int) -> tuple[np.ndarray, np.ndarray]:
+    """Revolve an (r, z) polyline from an axis point to an axis point around z.
+
+    ``profile`` (k, 2), metres: the first and last points have r = 0, the others r > 0.
+    Returns a closed outward shell (vertices (n, 3), faces (m, 3)).
+    """
+    rings = profile[1:-1]
+    t = 2.0 * math.pi * np.arange(segments) / segments
+    ring_xyz = np.stack(
+        [rings[:, :1] * np.cos(t), rings[:, :1] * np.sin(t), np.repeat(rings[:, 1:], segments, 1)],
+        axis=-1,
+    ).reshape(-1, 3)
+    poles = np.array([[0.0, 0.0, profile[0, 1]], [0.0, 0.0, profile[-1, 1]]])
+    vertices = np.concatenate([ring_xyz, poles])
+    k, s = len(rings), segments
+    j = np.arange(s)
+    jn = (j + 1) % s
+    faces = [np.stack([np.full(s, k * s), jn, j], axis=1)]  # bottom pole fan
+    for i in range(k - 1):
+        a, b = i * s + j, i * s + jn
+        c, d = (i + 1) * s + j, (i + 1) * s + jn
+        faces += [np.stack([a, b, d], axis=1), np.stack([a, d, c], axis=1)]
+    faces.append(np.stack([np.full(s, k * s + 1), (k - 1) * s + j, (k - 1) * s + jn], axis=1))
+    f = np.concatenate(faces).astype(np.int64)
+    return vertices, _oriented(vertices, f)
+
+
+def _tube(
+    centreline: np.ndarray, radii: np.ndarray, segments: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sweep circles of ``radii`` (k,) along ``centreline`` (k, 3), capped at both ends."""
+    tangents = np.gradient(centreline, axis=0)
+    tangents /= np.linalg.norm(tangents, axis=1, keepdims=True)
+    helper = np.eye(3)[np.argmin(np.abs(tangents[0]))]
+    u = np.cross(tangents[0], helper)
+    u /= np.linalg.norm(u)
+    us = []
+    for tan in tangents:  # parallel transport: no twist along the tube
+        u = u - np.dot(u, tan) * tan
+        u /= np.linalg.norm(u)
+        us.append(u)
+    U = np.array(us)
+    V = np.cross(tangents, U)
+    t = 2.0 * math.pi * np.arange(segments) / segments
+    ring = np.cos(t)[None, :, None] * U[:, None] + np.sin(t)[None, :, None] * V[:, None]
+    vertices = (centreline[:, None] + radii[:, None, None] * ring).reshape(-1, 3)
+    vertices = np.concatenate([vertices, centreline[[0, -1]]])
+    k, s = len(centreline), segments
+    j = np.arange(s)
+    jn = (j + 1) % s
+    faces = [np.stack([np.full(s, k * s), jn, j], axis=1)]
+    for i in range(k - 1):
+        a, b, c, d = i * s + j, i * s + jn, (i + 1) * s + j, (i + 1) * s + jn
+        faces += [np.stack([a, b, d], axis=1), np.stack([a, d, c], axis=1)]
+    faces.append(np.stack([np.full(s, k * s + 1), (k - 1) * s + j, (k - 1) * s + jn], axis=1))
+    f = np.concatenate(faces).astype(np.int64)
+    return vertices, _oriented(vertices, f)
+
+
+def _union(name: str, *shells: tuple[np.ndarray, np.ndarray]) -> Mesh:
+    vertices, faces, offset = [], [], 0
+    for v, f in shells:
+        vertices.append(v)
+        faces.append(f + offset)
+        offset += len(v)
+    return Mesh(name, np.concatenate(vertices), np.concatenate(faces))
+
+
+def _profile(*pieces: ArrayLike, step: float = 10.0) -> np.ndarray:
+    """Join (r, z) pieces in millimetres, densify segments to ``step`` mm, return metres."""
+    pts = np.concatenate([np.atleast_2d(p) for p in pieces]).astype(np.float64)
+    keep = np.ones(len(pts), bool)
+    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9
+    pts = pts[keep]
+    out = [pts[:1]]
+    for p, q in itertools.pairwise(pts):
+        n = max(1, math.ceil(np.linalg.norm(q - p) / step))
+        out.append(p + (q - p) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(out) * _MM
+
+
+def _arc(centre: tuple[float, float], radius: float, a0: float, a1: float, n: int) -> np.ndarray:
+    """Points (r, z) of a circular arc from angle a0 to a1 (radians, from the +r axis)."""
+    a = np.linspace(a0, a1, n)
+    return np.stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)], axis=1)
+
+
+def _ellipse(rc: float, zc: float, ar: float, az: float, p0: float, p1: float, n: int):
+    """Points (r, z) = (rc + ar sin p, zc - az cos p) for p from p0 to p1 (a bowl wall)."""
+    p = np.linspace(p0, p1, n)
+    return np.stack([rc + ar * np.sin(p), zc - az * np.cos(p)], axis=1)
+
+
+def goblet(*, segments: int = 48) -> Mesh:
+    """A goblet: foot 70 mm wide, stem 12 mm thick, bowl 84 mm wide and 4 mm thick, 152 mm tall.
+
+    Parameters
+    ----------
+    segments : int
+        Angular divisions of the surface of revolution.
+    """
+    segments = check_count(segments, "segments")
+    p0 = math.asin(6.0 / 42.0)
+    q1 = math.asin(6.0 / 38.0)
+    profile = _profile(
+        [[0, 0], [33, 0]],
+        _arc((33, 2), 2, -math.pi / 2, math.pi / 2, 5),
+        [[8, 9], [6, 15]],
+        _ellipse(0, 115, 42, 49.5, p0, math.pi / 2, 9),
+        [[42, 150]],
+        _arc((40, 150), 2, 0.0, math.pi, 6),
+        [[38, 115]],
+        _ellipse(0, 115, 38, 45, math.pi / 2, q1, 9),
+        [[0, 115 - 45]],
+    )
+    return Mesh("goblet", *_revolve(profile, segments))
+
+
+def wine_glass(*, segments: int = 48) -> Mesh:
+    """A wine glass: tulip bowl 80 mm wide, 2-4 mm walls, 8 mm stem, 73 mm foot, 201 mm tall.
+
+    Parameters
+    ----------
+    segments : int
+        Angular divisions of the surface of revolution.
+    """
+    segments = check_count(segments, "segments")
+    p0 = math.asin(4.0 / 40.0)
+    p1 = math.pi - math.acos(35.0 / 60.0)  # outer rim at z = 200
+    q1 = math.pi - math.acos(35.0 / 56.0)  # inner rim at z = 200
+    r_out, r_in = 40.0 * math.sin(p1), 38.0 * math.sin(q1)
+    mid, half = 0.5 * (r_out + r_in), 0.5 * (r_out - r_in)
+    q0 = math.asin(2.0 / 38.0)
+    profile = _profile(
+        [[0, 0], [35, 0]],
+        _arc((35, 1.5), 1.5, -math.pi / 2, math.pi / 2, 5),
+        [[6, 8], [4, 12]],
+        _ellipse(0, 165, 40, 60, p0, p1, 13),
+        _arc((mid, 200), half, 0.0, math.pi, 6),
+        _ellipse(0, 165, 38, 56, q1, q0, 13),
+        [[0, 165 - 56]],
+    )
+    return Mesh("wine_glass", *_revolve(profile, segments))
+
+
+def mug(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
+    """A mug: outer radius 40 mm, inner 37 mm, 101.5 mm tall, 3 mm bottom, a handle on +x.
+
+    The handle is a half torus (major radius 25 mm, minor 6 mm) in the xz-plane whose end
+    caps are buried in the wall (x = 38.5 mm), a second closed shell that interpenetrates the
+    body; the hole of the handle spans x = 40 to 57.5 mm and z = 36 to 74 mm (at y = 0).
+
+    Parameters
+    ----------
+    segments : int
+        Angular divisions of the body.
+    tube_segments : int
+        Divisions around the handle tube (3 times as many along it).
+    """
+    segments = check_count(segments, "segments")
+    tube_segments = check_count(tube_segments, "tube_segments")
+    profile = _profile(
+        [[0, 0]],
+        _arc((37, 3), 3, -math.pi / 2, 0.0, 5),
+        [[40, 100]],
+        _arc((38.5, 100), 1.5, 0.0, math.pi, 6),
+        [[37, 3], [0, 3]],
+    )
+    t = np.linspace(0.0, math.pi, 3 * tube_segments + 1)
+    line = np.stack([38.5 + 25.0 * np.sin(t), np.zeros_like(t), 55.0 + 25.0 * np.cos(t)], 1)
+    handle = _tube(line * _MM, np.full(len(t), 6.0 * _MM), tube_segments)
+    return _union("mug", _revolve(profile, segments), handle)
+
+
+def teapot(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
+    """A teapot: a closed body 124 mm wide and 138 mm tall with a lid knob, a handle on -x and
+    a tapering spout on +x (swept tubes buried in the body, extra closed shells).
+
+    Overall about 195 mm along x (handle to spout tip).
+
+    Parameters
+    ----------
+    segments : int
+        Angular divisions of the body.
+    tube_segments : int
+        Divisions around the handle and the spout (3 times as many along them).
+    """
+    segments = check_count(segments, "segments")
+    tube_segments = check_count(tube_segments, "tube_segments")
+    dome = math.hypot(40.0, 19.0)  # lid: a spherical cap through (40, 99), centre (0, 80)
+    profile = _profile(
+        [[0, 0]],
+        _ellipse(30, 50, 32, 50, 0.0, math.pi - 0.5, 14),
+        [[44, 97], [40, 99]],
+        _arc((0, 80), dome, math.atan2(19, 40), math.acos(6 / dome), 8),
+        _arc((0, 131), 7, -math.acos(4.5 / 7), math.pi / 2, 6),
+    )
+    n = 3 * tube_segments + 1
+    t = np.linspace(0.0, math.pi, n)
+    handle_line = np.stack([-(45.0 + 38.0 * np.sin(t)), np.zeros(n), 52.0 + 30.0 * np.cos(t)], 1)
+    handle = _tube(handle_line * _MM, np.full(n, 7.0 * _MM), tube_segments)
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    a, b, c = np.array([40.0, 0, 30]), np.array([85.0, 0, 45]), np.array([105.0, 0, 95])
+    spout_line = (1 - s) ** 2 * a + 2 * (1 - s) * s * b + s**2 * c
+    spout = _tube(spout_line * _MM, (12.0 - 6.5 * s[:, 0]) * _MM, tube_segments)
+    return _union("teapot", _revolve(profile, segments), handle, spout)
+
+
+OBJECTS: dict[str, Callable[[], Mesh]] = {
+    "goblet": goblet,
+    "mug": mug,
+    "teapot": teapot,
+    "wine_glass": wine_glass,
+}
+
+
+def make_object(name: str) -> Mesh:
+    """Return the generated object ``name`` (one of :data:`OBJECTS`) at default resolution."""
+    if name not in OBJECTS:
+        valid = ", ".join(repr(k) for k in OBJECTS)
+        msg = f"Unknown object {name!r}; valid objects are {valid}."
+        raise InputError(msg)
+    return OBJECTS[name]()
+
+
+def pybullet_mug() -> Mesh:
+    """Return pybullet_data's ``objects/mug.obj`` (864 triangles, radius 41 mm, 100 mm tall)."""
+    import pybullet_data
+
+    return read_obj(Path(pybullet_data.getDataPath()) / "objects" / "mug.obj", name="pybullet_mug")
+
+
+# --- files ------------------------------------------------------------------------------
+
+
+def read_obj(path: str | os.PathLike[str], *, name: str | None = None) -> Mesh:
+    """Read the vertices and faces of a Wavefront OBJ file.
+
+    Only ``v`` and ``f`` lines matter; polygons are fan-triangulated; indices are 1-based or
+    negative (relative to the vertices read so far); ``f 1/2/3`` forms are accepted.
+
+    Parameters
+    ----------
+    path : path-like
+    name : str, optional
+        Name of the mesh; the file's stem by default.
+
+    Raises
+    ------
+    FileFormatError
+        If the file cannot be read or parsed, naming the file and the line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as err:
+        msg = f"Cannot read OBJ file {path}: {err.strerror or err}."
+        raise FileFormatError(msg) from err
+    vertices: list[list[float]] = []
+    faces: list[list[int]] = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        tokens = line.split("#", 1)[0].split()
+        if not tokens or tokens[0] not in ("v", "f"):
+            continue
+        try:
+            if tokens[0] == "v":
+                xyz = [float(x) for x in tokens[1:4]]
+                if len(xyz) != 3 or not all(math.isfinite(x) for x in xyz):
+                    raise ValueError("a vertex needs three finite coordinates")
+                vertices.append(xyz)
+                continue
+            idx = [int(tok.split("/", 1)[0]) for tok in tokens[1:]]
+            if len(idx) < 3:
+                raise ValueError("a face needs at least three vertices")
+            if 0 in idx:
+                raise ValueError("vertex indices start at 1")
+            idx = [i - 1 if i > 0 else len(vertices) + i for i in idx]
+            if any(i < 0 for i in idx):
+                raise ValueError("a negative index points before the first vertex")
+            faces += [[idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1)]
+        except ValueError as err:
+            msg = f"Bad OBJ file {path}, line {lineno}: {err} ({line.strip()!r})."
+            raise FileFormatError(msg) from err
+    f = np.array(faces, dtype=np.int64).reshape(-1, 3)
+    if not vertices or not len(f):
+        msg = f"Bad OBJ file {path}: it has {len(vertices)} vertices and {len(f)} faces."
+        raise FileFormatError(msg)
+    if f.max() >= len(vertices):
+        first = next(i for i, fc in enumerate(faces) if max(fc) >= len(vertices))
+        msg = f"Bad OBJ file {path}: face {first + 1} uses vertex {f.max() + 1} of {len(vertices)}."
+        raise FileFormatError(msg)
+    return Mesh(path.stem if name is None else name, np.array(vertices), f)
+
+
+def write_obj(mesh: Mesh, path: str | os.PathLike[str]) -> Path:
+    """Write ``mesh`` as a Wavefront OBJ file atomically (temporary file + rename).
+
+    Coordinates are written with 17 significant digits, so :func:`read_obj` returns the same
+    arrays.
+    """
+    lines = [f"# edgeparts mesh {mesh.name}: metres, object frame, z up", f"o {mesh.name}"]
+    lines += [f"v {x!r} {y!r} {z!r}" for x, y, z in mesh.vertices.tolist()]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in mesh.faces.tolist()]
+    return write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+def _matrix_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """URDF fixed-axis roll (x), pitch (y), yaw (z): R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = (f(a) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def _floats(text: str | None, n: int, default: float, what: str, path: Path) -> list[float]:
+    if text is None:
+        return [default] * n
+    try:
+        values = [float(x) for x in text.split()]
+    except ValueError:
+        values = []
+    if len(values) == 1 and n == 3 and what == "scale":
+        values *= 3
+    if len(values) != n:
+        msg = f"Bad URDF file {path}: expected {n} numbers for {what}, got {text!r}."
+        raise FileFormatError(msg)
+    return values
+
+
+def _load_urdf(path: Path) -> Mesh:
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as err:
+        msg = f"Bad URDF file {path}: {err}."
+        raise FileFormatError(msg) from err
+    link = root.find("link")
+    element = None
+    if link is not None:
+        for tag in ("collision", "visual"):
+            for candidate in link.findall(tag):
+                if candidate.find("geometry/mesh") is not None:
+                    element = candidate
+                    break
+            if element is not None:
+                break
+    if element is None:
+        msg = f"URDF file {path} has no first link with a collision or visual mesh."
+        raise InputError(msg)
+    mesh_el = element.find("geometry/mesh")
+    attrs = {} if mesh_el is None else mesh_el.attrib
+    filename = attrs.get("filename", "").removeprefix("file://")
+    scale = np.array(_floats(attrs.get("scale"), 3, 1.0, "scale", path))
+    origin = element.find("origin")
+    xyz = _floats(None if origin is None else origin.get("xyz"), 3, 0.0, "origin xyz", path)
+    rpy = _floats(None if origin is None else origin.get("rpy"), 3, 0.0, "origin rpy", path)
+    mesh_path = (path.parent / filename).resolve()
+    if mesh_path.suffix.lower() != ".obj":
+        msg = f"URDF file {path} refers to mesh {filename!r}; only .obj meshes are supported."
+        raise InputError(msg)
+    mesh = read_obj(mesh_path, name=path.stem)
+    vertices = (mesh.vertices * scale) @ _matrix_from_rpy(*rpy).T + np.array(xyz)
+    faces = mesh.faces if np.prod(scale) > 0 else mesh.faces[:, ::-1]
+    return Mesh(path.stem, vertices, faces)
+
+
+def load_mesh(path: str | os.PathLike[str]) -> Mesh:
+    """Load a mesh from an ``.obj`` file or the first link of a ``.urdf`` file.
+
+    For a URDF, the first link's collision mesh (else its visual mesh) is read, its filename
+    resolved relative to the URDF, then its ``scale`` and its ``origin`` (xyz, rpy) applied.
+
+    Raises
+    ------
+    InputError
+        For another file type or a URDF without a mesh; :class:`FileFormatError` for a file
+        that cannot be parsed.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".obj":
+        return read_obj(p)
+    if suffix == ".urdf":
+        return _load_urdf(p)
+    msg = f"Cannot load a mesh from {p}: expected a .obj or .urdf file."
+    raise InputError(msg)
+
+
+# --- PyBullet ---------------------------------------------------------------------------
+
+
+def add_to_world(client: int, mesh: Mesh, obj2world: np.ndarray | None = None) -> int:
+    """Add ``mesh`` as a static concave body to the PyBullet physics client ``client``.
+
+    The collision shape is a ``GEOM_FORCE_CONCAVE_TRIMESH`` of the mesh's own triangles (a
+    convex hull would fill cavities and handle loops), the visual shape the same triangles.
+
+    Parameters
+    ----------
+    client : int
+        Id returned by ``pybullet.connect``.
+    mesh : Mesh
+    obj2world : ndarray of shape (4, 4), optional
+        Pose of the body; the identity by default.
+
+    Returns
+    -------
+    int
+        The body id.
+    """
+    if not isinstance(mesh, Mesh) or len(mesh.faces) == 0:
+        msg = "Expected mesh to be a Mesh with at least one face."
+        raise InputError(msg)
+    if not pybullet.isConnected(physicsClientId=client):
+        msg = f"PyBullet client {client} is not connected; use pybullet.connect(pybullet.DIRECT)."
+        raise InputError(msg)
+    T = np.eye(4) if obj2world is None else check_transforms(np.reshape(obj2world, (1, 4, 4)))[0]
+    vertices = mesh.vertices.tolist()
+    indices = mesh.faces.ravel().tolist()
+    collision = pybullet.createCollisionShape(
+        pybullet.GEOM_MESH,
+        vertices=vertices,
+        indices=indices,
+        flags=pybullet.GEOM_FORCE_CONCAVE_TRIMESH,
+        physicsClientId=client,
+    )
+    visual = pybullet.createVisualShape(
+        pybullet.GEOM_MESH,
+        vertices=vertices,
+        indices=indices,
+        normals=mesh.vertex_normals().tolist(),
+        uvs=[[0.0, 0.0]] * len(vertices),
+        rgbaColor=[0.8, 0.8, 0.8, 1.0],
+        physicsClientId=client,
+    )
+    return int(
+        pybullet.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=collision,
+            baseVisualShapeIndex=visual,
+            basePosition=T[:3, 3].tolist(),
+            baseOrientation=xyzw_from_wxyz(quaternion_from_matrix(T[:3, :3])).tolist(),
+            physicsClientId=client,
+        )
+    )
