@@ -1,0 +1,475 @@
+"""A kinematic Barrett-like three-finger hand for PyBullet, generated as a URDF.
+
+The hand reproduces the kinematics of GraspIt's BarrettHand model (BH-262), the hand of the
+paper's simulated experiment (Sec. V-A), with boxes for links. It has no dynamics: it is
+posed with ``resetBasePositionAndOrientation`` / ``resetJointState`` and asks PyBullet only
+for distances (``getClosestPoints``).
+
+Palm frame (the project's gripper frame)
+----------------------------------------
+The origin is the centre of the palm's outer surface; +z is the approach direction, out of
+the palm towards the object; the palm box lies in z < 0. The fingers close towards the +z
+axis. Finger F3 is fixed, its proximal axis (knuckle) at (0, -50) mm; the spreading fingers
+F1 and F2 turn about palm-normal axes at (+25, 0) and (-25, 0) mm, their knuckles 50 mm from
+those axes, at (+25, 50) and (-25, 50) mm when the spread is 0 (F1, F2 side by side,
+opposite F3). A spread ``s`` turns F1 by ``s`` about -z and F2 by ``s`` about +z (both
+outwards), so at ``s = pi/2`` they face each other along x.
+
+Fingers
+-------
+Each finger is a proximal link (70 mm) and a distal link (55 mm), boxes with their inner
+face towards the palm normal. Proximal joint ``q_p`` in [0, 140 deg]: 0 is flat (the link in
+the palm plane, pointing radially outwards), closing turns the tip towards +z. The distal
+link is bent towards +z by a fixed 40 deg offset (GraspIt: distal angle = proximal / 3 +
+40 deg) plus the distal joint ``q_d`` in [0, 48 deg]; the coupled close drives
+``q_d = q_p / 3`` until the proximal link is stopped (breakaway), see
+:mod:`edgeparts.sim.grasping`. All angles in radians, lengths in metres.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from edgeparts.errors import InputError
+from edgeparts.geometry import (
+    matrix_from_quaternion,
+    quaternion_from_matrix,
+    wxyz_from_xyzw,
+    xyzw_from_wxyz,
+)
+from edgeparts.io.files import write_text_atomic
+
+__all__ = ["FINGERS", "Hand", "HandSpec", "check_pose", "urdf_text", "write_urdf"]
+
+FINGERS = ("f1", "f2", "f3")
+_POSE_ATOL = 1e-6
+_LINK_MASS = 0.1  # kg; irrelevant (no dynamics) but URDF links need an inertial block
+
+
+def check_pose(name: str, pose: object) -> np.ndarray:
+    """Return ``pose`` as a float64 (4, 4) rigid transform, or raise :class:`InputError`.
+
+    Parameters
+    ----------
+    name : str
+        Name of the input, used in error messages.
+    pose : array_like of shape (4, 4), metres
+        Bottom row (0, 0, 0, 1) and an orthonormal rotation block with determinant +1
+        (within 1e-6).
+
+    Returns
+    -------
+    ndarray of shape (4, 4), float64
+    """
+    try:
+        arr = np.asarray(pose, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        msg = f"Expected {name} to be a numeric (4, 4) array, got {type(pose).__name__}."
+        raise InputError(msg) from err
+    if arr.shape != (4, 4):
+        msg = f"Expected {name} with shape (4, 4), got {arr.shape}."
+        raise InputError(msg)
+    if not np.isfinite(arr).all():
+        msg = f"Expected {name} to be finite, got NaN or infinity."
+        raise InputError(msg)
+    if np.abs(arr[3] - [0.0, 0.0, 0.0, 1.0]).max() > _POSE_ATOL:
+        msg = f"Expected {name} to have the bottom row (0, 0, 0, 1), got {tuple(arr[3])}."
+        raise InputError(msg)
+    R = arr[:3, :3]
+    ortho = float(np.abs(R.T @ R - np.eye(3)).max())
+    if ortho > _POSE_ATOL or np.linalg.det(R) < 0:
+        msg = (
+            f"Expected {name} to be a rigid transform, but its rotation block is not a "
+            f"rotation (max |R^T R - I| = {ortho:.3g}, det = {np.linalg.det(R):.3g})."
+        )
+        raise InputError(msg)
+    return arr
+
+
+@dataclass(frozen=True)
+class HandSpec:
+    """Dimensions (metres) and joint limits (radians) of the Barrett-like hand.
+
+    Defaults follow GraspIt's BarrettHand / the BH-262 data sheet; see
+    docs/simulation_hand.md for the sources and the simplifications.
+
+    Attributes
+    ----------
+    palm_width, palm_length, palm_thickness : float, metres
+        Palm box along x, y and z; its outer face is the plane z = 0.
+    spread_offset : float, metres
+        |x| of the spread axes of F1 and F2 (25 mm).
+    knuckle_radius : float, metres
+        Distance from a spread axis to the knuckle (proximal axis) of F1/F2, and |y| of F3's
+        knuckle (50 mm).
+    knuckle_height : float, metres
+        Height of the proximal axes above the palm surface (half the finger thickness, so an
+        open finger lies on the palm plane).
+    proximal_length, distal_length : float, metres
+        Link lengths, joint axis to joint axis and joint axis to fingertip (70, 55 mm).
+    finger_width, finger_thickness : float, metres
+        Cross-section of the link boxes (along the joint axis and along the closing
+        direction).
+    spread_limit : float, radians
+        Upper limit of the spread; the range is [0, spread_limit] (pi).
+    proximal_limit : float, radians
+        Upper limit of the proximal joints (140 deg).
+    distal_limit : float, radians
+        Upper limit of the distal joints beyond the fixed offset (48 deg).
+    distal_offset : float, radians
+        Fixed bend of the distal link relative to the proximal link at ``q_d = 0`` (40 deg).
+    coupling : float
+        Distal rate over proximal rate while both close together (1/3).
+    """
+
+    palm_width: float = 0.090
+    palm_length: float = 0.100
+    palm_thickness: float = 0.040
+    spread_offset: float = 0.025
+    knuckle_radius: float = 0.050
+    knuckle_height: float = 0.009
+    proximal_length: float = 0.070
+    distal_length: float = 0.055
+    finger_width: float = 0.025
+    finger_thickness: float = 0.018
+    spread_limit: float = math.pi
+    proximal_limit: float = math.radians(140.0)
+    distal_limit: float = math.radians(48.0)
+    distal_offset: float = math.radians(40.0)
+    coupling: float = 1.0 / 3.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            allow_zero = f.name in ("spread_offset", "knuckle_height", "distal_offset")
+            ok = math.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)
+            if not ok:
+                bound = ">= 0" if allow_zero else "> 0"
+                msg = f"Expected HandSpec.{f.name} to be a finite number {bound}, got {value!r}."
+                raise InputError(msg)
+        if self.spread_limit > math.pi + 1e-12:
+            msg = f"Expected HandSpec.spread_limit <= pi, got {self.spread_limit!r}."
+            raise InputError(msg)
+
+    def reach(self, link: str) -> float:
+        """Largest distance (metres) from a link's joint axis to a point of its box.
+
+        Parameters
+        ----------
+        link : {"proximal", "distal"}
+
+        Returns
+        -------
+        float, metres
+            Bounds how far a link point moves per radian about its own joint axis.
+        """
+        length = self.proximal_length if link == "proximal" else self.distal_length
+        return math.hypot(length, 0.5 * self.finger_thickness)
+
+
+def _f(x: float) -> str:
+    return f"{x:.10g}"
+
+
+def _xyz(*v: float) -> str:
+    return " ".join(_f(x) for x in v)
+
+
+def _link(name: str, box: tuple[float, float, float] | None, centre: Sequence[float]) -> str:
+    inertial = (
+        f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{_LINK_MASS}"/>'
+        '<inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>\n'
+    )
+    geometry = ""
+    if box is not None:
+        shape = (
+            f'<origin xyz="{_xyz(*centre)}" rpy="0 0 0"/>'
+            f'<geometry><box size="{_xyz(*box)}"/></geometry>'
+        )
+        geometry = f"    <visual>{shape}</visual>\n    <collision>{shape}</collision>\n"
+    return f'  <link name="{name}">\n{inertial}{geometry}  </link>\n'
+
+
+def _joint(
+    name: str,
+    parent: str,
+    child: str,
+    xyz: Sequence[float],
+    rpy: Sequence[float],
+    axis: Sequence[float],
+    upper: float,
+) -> str:
+    return (
+        f'  <joint name="{name}" type="revolute">\n'
+        f'    <parent link="{parent}"/><child link="{child}"/>\n'
+        f'    <origin xyz="{_xyz(*xyz)}" rpy="{_xyz(*rpy)}"/><axis xyz="{_xyz(*axis)}"/>\n'
+        f'    <limit lower="0" upper="{_f(upper)}" effort="10" velocity="1"/>\n'
+        "  </joint>\n"
+    )
+
+
+def urdf_text(spec: HandSpec) -> str:
+    """The URDF of the hand described by ``spec``.
+
+    Links: ``palm`` (the base, its frame is the palm frame), ``f1_knuckle``, ``f2_knuckle``
+    (collision-free spread links), ``fK_proximal`` and ``fK_distal`` for K = 1, 2, 3.
+    Joints (all revolute, lower limit 0): ``f1_spread``, ``f2_spread``, ``fK_proximal``,
+    ``fK_distal``. Every inertial frame coincides with its link frame, so PyBullet's base
+    pose is the palm frame.
+
+    Parameters
+    ----------
+    spec : HandSpec
+
+    Returns
+    -------
+    str
+        The URDF document.
+    """
+    s = spec
+    prox_box = (s.proximal_length, s.finger_width, s.finger_thickness)
+    dist_box = (s.distal_length, s.finger_width, s.finger_thickness)
+    palm_box = (s.palm_width, s.palm_length, s.palm_thickness)
+    half_pi = 0.5 * math.pi
+    parts = ['<?xml version="1.0"?>\n<robot name="edgeparts_barrett">\n']
+    parts.append(_link("palm", palm_box, (0.0, 0.0, -0.5 * s.palm_thickness)))
+    # (finger, parent of the proximal joint, its origin and yaw, spread joint or None)
+    for finger, sign in (("f1", 1.0), ("f2", -1.0)):
+        parts.append(_link(f"{finger}_knuckle", None, (0.0, 0.0, 0.0)))
+        # local x towards the knuckle (+y of the palm at spread 0); F1 opens about -z.
+        parts.append(
+            _joint(
+                f"{finger}_spread",
+                "palm",
+                f"{finger}_knuckle",
+                (sign * s.spread_offset, 0.0, 0.0),
+                (0.0, 0.0, half_pi),
+                (0.0, 0.0, -sign),
+                s.spread_limit,
+            )
+        )
+    bases = {
+        "f1": ("f1_knuckle", (s.knuckle_radius, 0.0, s.knuckle_height), 0.0),
+        "f2": ("f2_knuckle", (s.knuckle_radius, 0.0, s.knuckle_height), 0.0),
+        "f3": ("palm", (0.0, -s.knuckle_radius, s.knuckle_height), -half_pi),
+    }
+    for finger in FINGERS:
+        parent, origin, yaw = bases[finger]
+        parts.append(_link(f"{finger}_proximal", prox_box, (0.5 * s.proximal_length, 0.0, 0.0)))
+        parts.append(_link(f"{finger}_distal", dist_box, (0.5 * s.distal_length, 0.0, 0.0)))
+        # Local x radial (outwards), z the palm normal: turning about -y lifts x towards +z.
+        parts.append(
+            _joint(
+                f"{finger}_proximal",
+                parent,
+                f"{finger}_proximal",
+                origin,
+                (0.0, 0.0, yaw),
+                (0.0, -1.0, 0.0),
+                s.proximal_limit,
+            )
+        )
+        parts.append(
+            _joint(
+                f"{finger}_distal",
+                f"{finger}_proximal",
+                f"{finger}_distal",
+                (s.proximal_length, 0.0, 0.0),
+                (0.0, -s.distal_offset, 0.0),
+                (0.0, -1.0, 0.0),
+                s.distal_limit,
+            )
+        )
+    parts.append("</robot>\n")
+    return "".join(parts)
+
+
+def write_urdf(spec: HandSpec, path: str | Path) -> Path:
+    """Write the hand's URDF (:func:`urdf_text`) to ``path`` atomically.
+
+    Parameters
+    ----------
+    spec : HandSpec
+    path : str or Path
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    return write_text_atomic(path, urdf_text(spec))
+
+
+class Hand:
+    """The Barrett-like hand loaded into a PyBullet client (fixed base, posed kinematically).
+
+    Parameters
+    ----------
+    client : int
+        PyBullet physics client id (``p.connect(p.DIRECT)``).
+    spec : HandSpec
+        Dimensions and limits.
+
+    Attributes
+    ----------
+    client : int
+    spec : HandSpec
+    body : int
+        PyBullet body id of the hand.
+    palm : int
+        Link index of the palm (-1, the base).
+    proximal, distal : tuple of 3 int
+        Link (= joint) indices of the proximal and distal links of F1, F2, F3.
+    spread_joints : tuple of 2 int
+        Joint indices of the spread joints of F1 and F2.
+    links : tuple of 7 int
+        The links with collision geometry: palm, then (proximal, distal) of F1, F2, F3.
+    """
+
+    def __init__(self, client: int, spec: HandSpec | None = None) -> None:
+        if isinstance(client, bool) or not isinstance(client, int) or client < 0:
+            msg = f"Expected client to be a PyBullet client id (int >= 0), got {client!r}."
+            raise InputError(msg)
+        if not p.isConnected(physicsClientId=client):
+            msg = f"PyBullet client {client} is not connected; create one with p.connect(p.DIRECT)."
+            raise InputError(msg)
+        self.client = client
+        self.spec = HandSpec() if spec is None else spec
+        with tempfile.TemporaryDirectory(prefix="edgeparts_hand_") as tmp:
+            path = write_urdf(self.spec, Path(tmp) / "barrett.urdf")
+            self.body = p.loadURDF(str(path), useFixedBase=True, physicsClientId=client)
+        index = {}
+        for j in range(p.getNumJoints(self.body, physicsClientId=client)):
+            info = p.getJointInfo(self.body, j, physicsClientId=client)
+            index[info[1].decode()] = j
+        self.palm = -1
+        self.proximal = tuple(index[f"{f}_proximal"] for f in FINGERS)
+        self.distal = tuple(index[f"{f}_distal"] for f in FINGERS)
+        self.spread_joints = (index["f1_spread"], index["f2_spread"])
+        pairs = list(zip(self.proximal, self.distal, strict=True))
+        self.links = (self.palm, *(k for pair in pairs for k in pair))
+        self._finger_of = {link: i for i, pair in enumerate(pairs) for link in pair}
+
+    def finger_of(self, link: int) -> int | None:
+        """Finger index (0, 1, 2 for F1, F2, F3) of a link index, None for the palm."""
+        return self._finger_of.get(int(link))
+
+    def set_pose(self, palm2world: object) -> None:
+        """Place the palm frame at ``palm2world``.
+
+        Parameters
+        ----------
+        palm2world : array_like of shape (4, 4), metres
+            Rigid transform from the palm frame to the world frame.
+        """
+        T = check_pose("palm2world", palm2world)
+        q_xyzw = xyzw_from_wxyz(quaternion_from_matrix(T[:3, :3]))
+        p.resetBasePositionAndOrientation(
+            self.body, T[:3, 3].tolist(), q_xyzw.tolist(), physicsClientId=self.client
+        )
+
+    def pose(self) -> np.ndarray:
+        """The palm frame's pose in the world, ndarray of shape (4, 4), metres."""
+        pos, q_xyzw = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        T = np.eye(4)
+        T[:3, :3] = matrix_from_quaternion(wxyz_from_xyzw(np.asarray(q_xyzw)))
+        T[:3, 3] = pos
+        return T
+
+    def set_joints(self, spread: float, proximal: object, distal: object) -> None:
+        """Set the joint angles (radians); values outside the limits raise.
+
+        Parameters
+        ----------
+        spread : float, radians
+            Spread of F1 and F2, in [0, spec.spread_limit].
+        proximal : array_like of shape (3,), radians
+            Proximal joints of F1, F2, F3, each in [0, spec.proximal_limit].
+        distal : array_like of shape (3,), radians
+            Distal joints (beyond the fixed offset), each in [0, spec.distal_limit].
+        """
+        s = float(spread)
+        if not 0.0 <= s <= self.spec.spread_limit:
+            msg = f"Expected spread in [0, {self.spec.spread_limit:.6g}] radians, got {spread!r}."
+            raise InputError(msg)
+        qp = _check_joints("proximal", proximal, self.spec.proximal_limit)
+        qd = _check_joints("distal", distal, self.spec.distal_limit)
+        c = self.client
+        for j in self.spread_joints:
+            p.resetJointState(self.body, j, s, physicsClientId=c)
+        for k in range(3):
+            p.resetJointState(self.body, self.proximal[k], float(qp[k]), physicsClientId=c)
+            p.resetJointState(self.body, self.distal[k], float(qd[k]), physicsClientId=c)
+
+    def joints(self) -> tuple[float, np.ndarray, np.ndarray]:
+        """Current (spread, proximal (3,), distal (3,)) joint angles in radians."""
+        c = self.client
+        spread = p.getJointState(self.body, self.spread_joints[0], physicsClientId=c)[0]
+        qp = [p.getJointState(self.body, j, physicsClientId=c)[0] for j in self.proximal]
+        qd = [p.getJointState(self.body, j, physicsClientId=c)[0] for j in self.distal]
+        return float(spread), np.array(qp), np.array(qd)
+
+    def closest_points(self, body: int, radius: float, link: int | None = None) -> list[tuple]:
+        """PyBullet's closest points between the hand (link ``link`` or all) and ``body``.
+
+        Parameters
+        ----------
+        body : int
+            PyBullet body id.
+        radius : float, metres
+            Query radius; pairs farther apart are not reported. Against a concave mesh
+            PyBullet reports one point per triangle inside the radius: keep it small.
+        link : int, optional
+            One hand link index; all links when None.
+
+        Returns
+        -------
+        list of tuple
+            ``getClosestPoints`` rows (A = the hand, B = ``body``).
+        """
+        if link is None:
+            return p.getClosestPoints(self.body, body, radius, physicsClientId=self.client)
+        return p.getClosestPoints(
+            self.body, body, radius, linkIndexA=link, physicsClientId=self.client
+        )
+
+    def min_distance(self, body: int, radius: float, link: int | None = None) -> float:
+        """Smallest signed distance (metres, negative = penetration) to ``body``.
+
+        Returns ``inf`` when nothing is within ``radius``; see :meth:`closest_points`.
+        """
+        points = self.closest_points(body, radius, link)
+        return min((row[8] for row in points), default=math.inf)
+
+    def in_collision(self, body: int, margin: float = 0.0) -> bool:
+        """Whether any hand link is closer to ``body`` than ``margin`` (metres).
+
+        With ``margin = 0`` this is penetration (a signed distance < 0); touching is not a
+        collision.
+        """
+        if not (math.isfinite(margin) and margin >= 0.0):
+            msg = f"Expected margin to be a finite number >= 0 (metres), got {margin!r}."
+            raise InputError(msg)
+        return self.min_distance(body, margin) < margin
+
+    def remove(self) -> None:
+        """Remove the hand's body from the client."""
+        p.removeBody(self.body, physicsClientId=self.client)
+
+
+def _check_joints(name: str, values: object, upper: float) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.shape != (3,):
+        msg = f"Expected {name} joint angles with shape (3,), got {arr.shape}."
+        raise InputError(msg)
+    if not (np.isfinite(arr).all() and (arr >= 0.0).all() and (arr <= upper).all()):
+        msg = f"Expected {name} joint angles in [0, {upper:.6g}] radians, got {arr.tolist()}."
+        raise InputError(msg)
+    return arr
