@@ -1,0 +1,136 @@
+"""Simulated grasps per second per core: planner pose -> execute_grasp -> ferrari_canny.
+
+For each object (pybullet_data's mug, 864 triangles, and the four generated objects) this
+builds one DIRECT PyBullet client with the object as a static concave body and one
+kinematic Barrett-like hand, samples surface points with mesh normals, draws ``--grasps``
+surface-normal planner poses (:func:`edgeparts.sim.grasping.surface_normal_poses`), and then
+times, per grasp, everything that turns a pose into a score: :func:`execute_grasp` and
+:func:`ferrari_canny` at mu = 0.3, 8 cone edges, torque scale = the object's max radius.
+The one-time setup (mesh generation, client, hand URDF, surface samples, poses, centre of
+mass) is timed separately. Single process, one thread; the target is >= 50 grasps/s on the
+864-triangle mug.
+
+``--no-volume`` scores with ``ferrari_canny(..., volume=False)``: the same epsilon and
+success, no hull volume, and no 6-D hull when epsilon is provably 0.
+
+Example::
+
+    .venv/bin/python benchmarks/grasp_sim.py --grasps 500 --seed 0
+"""
+
+from __future__ import annotations
+
+import os
+
+# One thread, set before numpy / scipy are imported.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pybullet as p  # noqa: E402
+
+from edgeparts.sim.grasping import GraspStatus, execute_grasp, surface_normal_poses  # noqa: E402
+from edgeparts.sim.hand import Hand  # noqa: E402
+from edgeparts.sim.objects import Mesh, add_to_world, make_object, pybullet_mug  # noqa: E402
+from edgeparts.sim.quality import QualitySettings, ferrari_canny  # noqa: E402
+from edgeparts.sim.surface import sample_surface  # noqa: E402
+
+OBJECTS = ("pybullet_mug", "goblet", "mug", "teapot", "wine_glass")
+SURFACE_POINTS = 2000
+TARGET = 50.0  # grasps/s on the pybullet mug
+
+
+@dataclass(frozen=True)
+class Row:
+    """One object's timing: setup and per-grasp seconds, success rate, mean contacts."""
+
+    name: str
+    triangles: int
+    grasps: int
+    setup_s: float
+    seconds: float
+    success: float
+    contacts: float
+
+    @property
+    def rate(self) -> float:
+        return self.grasps / self.seconds
+
+
+def _mesh(name: str) -> Mesh:
+    return pybullet_mug() if name == "pybullet_mug" else make_object(name)
+
+
+def run(name: str, grasps: int, seed: int, *, volume: bool = True) -> Row:
+    """Time ``grasps`` scored grasps on object ``name`` (setup excluded, reported apart)."""
+    t0 = time.perf_counter()
+    mesh = _mesh(name)
+    client = p.connect(p.DIRECT)
+    try:
+        body = add_to_world(client, mesh)
+        hand = Hand(client)
+        rng = np.random.default_rng(seed)
+        points, normals = sample_surface(mesh, SURFACE_POINTS, rng)
+        poses = surface_normal_poses(points, normals, grasps, rng)
+        centre = mesh.centre_of_mass()
+        scale = mesh.max_radius(centre)
+        settings = QualitySettings(mu=0.3)
+        setup = time.perf_counter() - t0
+        successes, contacts = 0, 0
+        t1 = time.perf_counter()
+        for palm2obj in poses:
+            result = execute_grasp(client, hand, body, palm2obj)
+            if result.status is GraspStatus.OK:
+                quality = ferrari_canny(
+                    result.positions, result.normals, centre, scale, settings, volume=volume
+                )
+                successes += quality.success
+            contacts += result.n_contacts
+        seconds = time.perf_counter() - t1
+    finally:
+        p.disconnect(physicsClientId=client)
+    return Row(name, len(mesh.faces), grasps, setup, seconds, successes / grasps, contacts / grasps)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog="example: .venv/bin/python benchmarks/grasp_sim.py --grasps 500 --seed 0",
+    )
+    parser.add_argument("--grasps", type=int, default=500, help="grasps per object (500)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of points and poses (0)")
+    parser.add_argument(
+        "--objects", nargs="+", choices=OBJECTS, default=list(OBJECTS), help="objects to time"
+    )
+    parser.add_argument(
+        "--no-volume", action="store_true", help="score with ferrari_canny(..., volume=False)"
+    )
+    args = parser.parse_args(argv)
+    if args.grasps < 1:
+        parser.error(f"--grasps must be >= 1, got {args.grasps}")
+    rows = [run(name, args.grasps, args.seed, volume=not args.no_volume) for name in args.objects]
+    print(f"volume computed: {not args.no_volume}; mu = 0.3, 8 edges, threshold 0.05")
+    header = ("object", "triangles", "grasps", "seconds", "grasps/s", "success @ mu=0.3")
+    print("| " + " | ".join((*header, "contacts", "setup s")) + " |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(
+            f"| {r.name} | {r.triangles} | {r.grasps} | {r.seconds:.2f} | {r.rate:.1f} | "
+            f"{100 * r.success:.1f} % | {r.contacts:.2f} | {r.setup_s:.2f} |"
+        )
+    mug = next((r for r in rows if r.name == "pybullet_mug"), None)
+    if mug is not None:
+        verdict = "met" if mug.rate >= TARGET else "MISSED"
+        print(
+            f"target >= {TARGET:.0f} grasps/s on the 864-triangle mug: {verdict} ({mug.rate:.1f})"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
