@@ -16,7 +16,7 @@ from edgeparts.errors import EdgepartsError
 __all__ = ["main"]
 
 # Subcommands, in the order --help lists them.
-COMMANDS = ("demo", "generate", "learn", "transfer", "info", "export")
+COMMANDS = ("demo", "generate", "simulate", "learn", "transfer", "experiment", "info", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,394 @@
+"""The paper's simulated experiment (Sec. V-A, Tables I-III): leave-one-out grasp transfer.
+
+For each of the four objects: build a training model from surface-normal grasps (Table II
+is their success rate), learn a part dictionary from the three other objects (100 parts by
+default), transfer grasps to the held-out object from its visual model alone (Eq. 12) with
+the best part (K = 1, Table I) and with the K best, execute grasps sampled from the
+transferred density, and compare the rates (Table III).
+
+Everything lands in one output folder, with checkpoints, so an interrupted run resumes:
+
+- ``models/NAME.npz`` training models, ``dictionaries/NAME.npz`` parts learned without NAME;
+- ``table1.md/.csv`` (K = 1), ``table1_k{K}.md/.csv``, ``table2.md/.csv``,
+  ``table3.md/.csv``, ``table3.png``;
+- ``experiment.json``: every parameter, seed, chosen part and count;
+- ``checkpoints/``: finished batches of grasps and parts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edgeparts import geometry, io
+from edgeparts.errors import InputError
+from edgeparts.io.files import write_text_atomic
+from edgeparts.models import ObjectLibrary, ObjectModel, PartDictionary
+from edgeparts.parts import rank_parts, transfer
+from edgeparts.sim.objects import OBJECTS, Mesh
+from edgeparts.sim.simulate import (
+    GraspBatch,
+    SimSettings,
+    build_model,
+    execute_poses,
+    planner_points,
+    simulate_grasps,
+)
+from edgeparts.sim.stats import RateRow, rate_bar_chart, write_table
+
+__all__ = ["PAPER_TABLES", "ExperimentConfig", "run_paper_sim"]
+
+# The paper's Tables I and II: (successes, total) per object.
+PAPER_TABLES = {
+    "transfer": {
+        "goblet": (4948, 23645),
+        "mug": (5756, 15191),
+        "teapot": (4715, 17712),
+        "wine_glass": (3265, 18267),
+    },
+    "planner": {
+        "goblet": (9236, 157282),
+        "mug": (15119, 119913),
+        "teapot": (11453, 136415),
+        "wine_glass": (8096, 126254),
+    },
+}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Parameters of :func:`run_paper_sim` (defaults: the issue's default scale).
+
+    Attributes
+    ----------
+    objects : tuple of str
+        Object names (:data:`edgeparts.sim.objects.OBJECTS`); at least three.
+    n_grasps : int
+        Surface-normal grasps per training object (the paper: 100 000-150 000).
+    n_parts : int
+        Candidate parts per fold (the paper: 100).
+    n_eval : int
+        Grasps sampled from each transferred density and executed (paper: 15 000-24 000).
+    ks : tuple of int
+        Dictionary sizes K to evaluate; 1 is Table I.
+    c : float
+        Exponent of Eq. 7 / 12.
+    n_points : int
+        Surface points of each visual model v_o.
+    bc_samples : int
+        Monte Carlo samples per Bhattacharyya coefficient.
+    visual_bandwidth : (metres, radians)
+        Kernel of the surface densities v_o.
+    grasp_bandwidth : (metres, radians)
+        Kernel of the grasp densities. Narrow in orientation: Ferrari-Canny successes are
+        fragile, and grasps sampled from an object's own g_o succeed 8 / 18 / 34 % of the
+        time at sigma = 0.3 / 0.15 / 0.05 rad on the mug (the planner: 15 %).
+    segments : int
+        Angular resolution of the generated meshes (32: 2-3k triangles).
+    seed : int
+    sim : SimSettings
+    """
+
+    objects: tuple[str, ...] = ("goblet", "mug", "teapot", "wine_glass")
+    n_grasps: int = 20_000
+    n_parts: int = 100
+    n_eval: int = 5_000
+    ks: tuple[int, ...] = (1, 3)
+    c: float = 5.0
+    n_points: int = 2000
+    bc_samples: int = 4000
+    visual_bandwidth: tuple[float, float] = (0.004, 0.3)
+    grasp_bandwidth: tuple[float, float] = (0.004, 0.05)
+    segments: int = 32
+    seed: int = 0
+    sim: SimSettings = field(default_factory=SimSettings)
+
+    def __post_init__(self) -> None:
+        unknown = [o for o in self.objects if o not in OBJECTS]
+        if unknown or len(set(self.objects)) < 3 or len(set(self.objects)) != len(self.objects):
+            msg = (
+                f"Expected at least three distinct objects among {', '.join(OBJECTS)}, "
+                f"got {', '.join(self.objects) or 'none'}."
+            )
+            raise InputError(msg)
+        for name in ("n_grasps", "n_parts", "n_eval", "n_points", "bc_samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                msg = f"Expected {name} to be an int >= 1, got {value!r}."
+                raise InputError(msg)
+        if not self.ks or any(
+            isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in self.ks
+        ):
+            msg = f"Expected dictionary sizes K as ints >= 1, got {self.ks!r}."
+            raise InputError(msg)
+        if not (self.c > 0 and math.isfinite(self.c)):
+            msg = f"Expected the exponent c > 0, got {self.c!r}."
+            raise InputError(msg)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            msg = f"Expected the seed to be an int >= 0, got {self.seed!r}."
+            raise InputError(msg)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON values."""
+        return {
+            "objects": list(self.objects),
+            "n_grasps": self.n_grasps,
+            "n_parts": self.n_parts,
+            "n_eval": self.n_eval,
+            "ks": list(self.ks),
+            "c": self.c,
+            "n_points": self.n_points,
+            "bc_samples": self.bc_samples,
+            "visual_bandwidth": list(self.visual_bandwidth),
+            "grasp_bandwidth": list(self.grasp_bandwidth),
+            "segments": self.segments,
+            "seed": self.seed,
+            "sim": self.sim.as_dict(),
+        }
+
+
+def _seed(config: ExperimentConfig, stage: int, index: int) -> int:
+    """A seed for one stage of one object, derived from the run's seed."""
+    ss = np.random.SeedSequence([config.seed, stage, index])
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def _say(log: Any, text: str) -> None:
+    if log is not None:
+        log(text)
+
+
+def _training_model(
+    config: ExperimentConfig,
+    mesh: Mesh,
+    index: int,
+    out: Path,
+    workers: int,
+    scheduler: Any,
+    log: Any,
+) -> tuple[ObjectModel, GraspBatch]:
+    rng = np.random.default_rng(_seed(config, 0, index))
+    points, normals = planner_points(mesh, rng)
+    grasps = simulate_grasps(
+        mesh,
+        points,
+        normals,
+        config.n_grasps,
+        seed=_seed(config, 1, index),
+        settings=config.sim,
+        workers=workers,
+        scheduler=scheduler,
+        checkpoint=out / "checkpoints" / f"grasps-{mesh.name}",
+        progress=f"grasps on {mesh.name}",
+    )
+    model = build_model(
+        mesh,
+        points,
+        normals,
+        grasps,
+        rng,
+        n_points=config.n_points,
+        visual_bandwidth=config.visual_bandwidth,
+        grasp_bandwidth=config.grasp_bandwidth,
+        metadata={"settings": config.sim.as_dict(), "seed": config.seed},
+    )
+    io.save_model(out / "models" / f"{mesh.name}.npz", model)
+    ok = int(grasps.success.sum())
+    _say(log, f"{mesh.name}: {ok} of {len(grasps)} surface-normal grasps succeeded")
+    return model, grasps
+
+
+def _sample_poses(dictionary: PartDictionary, model: ObjectModel, n: int, seed: int):
+    got = transfer(dictionary, model.visual, n_grasps=n, rng=np.random.default_rng(seed))
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = geometry.matrix_from_quaternion(got.quaternions)
+    poses[:, :3, 3] = got.positions
+    return poses, got
+
+
+def _row(label: str, batch: GraspBatch) -> RateRow:
+    return RateRow.from_counts(label, int(batch.success.sum()), len(batch))
+
+
+def _write_table3(
+    out: Path, planner: dict[str, RateRow], transferred: dict[str, RateRow]
+) -> list[dict[str, Any]]:
+    rows = []
+    lines = [
+        "# Table III: success rates, surface-normal planner vs grasp transfer (K = 1)",
+        "",
+        "| object | planner | transfer | ratio | paper planner | paper transfer | paper ratio |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    csv = ["object,planner_rate,transfer_rate,ratio,paper_planner_rate,paper_transfer_rate"]
+    for name, prow in planner.items():
+        trow = transferred[name]
+        ratio = trow.rate / prow.rate if prow.rate > 0 else math.inf
+        pp = PAPER_TABLES["planner"].get(name)
+        pt = PAPER_TABLES["transfer"].get(name)
+        pr = pp[0] / pp[1] if pp else math.nan
+        tr = pt[0] / pt[1] if pt else math.nan
+        lines.append(
+            f"| {name} | {100 * prow.rate:.1f}% | {100 * trow.rate:.1f}% | {ratio:.2f}x "
+            f"| {100 * pr:.1f}% | {100 * tr:.1f}% | {tr / pr:.2f}x |"
+        )
+        csv.append(f"{name},{prow.rate:.6f},{trow.rate:.6f},{ratio:.6f},{pr:.6f},{tr:.6f}")
+        rows.append({"object": name, "planner": prow.rate, "transfer": trow.rate, "ratio": ratio})
+    write_text_atomic(out / "table3.md", "\n".join(lines) + "\n")
+    write_text_atomic(out / "table3.csv", "\n".join(csv) + "\n")
+    bars = []
+    for name in planner:
+        for label, row in (("planner", planner[name]), ("transfer", transferred[name])):
+            bars.append(RateRow.from_counts(f"{name}\n{label}", row.successes, row.total))
+    rate_bar_chart(bars, out / "table3.png", "Table III: planner vs grasp transfer", "success rate")
+    return rows
+
+
+def run_paper_sim(
+    config: ExperimentConfig,
+    output: str | Path,
+    *,
+    workers: int = 1,
+    scheduler: Any = None,
+    log: Any = print,
+) -> dict[str, Any]:
+    """Run the leave-one-out experiment of Sec. V-A and write its tables (module docstring).
+
+    Parameters
+    ----------
+    config : ExperimentConfig
+    output : path
+        Output folder (created); rerunning with the same config resumes from its checkpoints.
+    workers, scheduler
+        See :func:`edgeparts.parallel.run_tasks`; results do not depend on them.
+    log : callable, optional
+        Called with one line of text per step (default ``print``); ``None`` for silence.
+
+    Returns
+    -------
+    dict
+        The contents of ``experiment.json``.
+    """
+    out = Path(output)
+    for sub in ("models", "dictionaries", "checkpoints"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    meshes = {name: OBJECTS[name](segments=config.segments) for name in config.objects}
+    models: dict[str, ObjectModel] = {}
+    planner_rows: dict[str, RateRow] = {}
+    for i, name in enumerate(config.objects):
+        models[name], grasps = _training_model(
+            config, meshes[name], i, out, workers, scheduler, log
+        )
+        planner_rows[name] = _row(name, grasps)
+    write_table(
+        list(planner_rows.values()),
+        out / "table2.md",
+        out / "table2.csv",
+        "Table II: surface-normal planner",
+    )
+    transfer_rows: dict[int, dict[str, RateRow]] = {k: {} for k in config.ks}
+    folds = []
+    for i, name in enumerate(config.objects):
+        library = ObjectLibrary([models[o] for o in config.objects if o != name])
+        dictionary, report = rank_parts(
+            library,
+            n_parts=config.n_parts,
+            keep=max(config.ks),
+            c=config.c,
+            seed=_seed(config, 2, i),
+            n_samples=config.bc_samples,
+            workers=workers,
+            scheduler=scheduler,
+            checkpoint=out / "checkpoints" / f"parts-without-{name}",
+            progress=f"parts for {name}",
+        )
+        io.save_dictionary(out / "dictionaries" / f"{name}.npz", dictionary)
+        fold: dict[str, Any] = {
+            "held_out": name,
+            "parts": [],
+            "rejected": {r.value: n for r, n in report.rejections.items()},
+        }
+        for rp in dictionary.parts:
+            fold["parts"].append(
+                {
+                    "source": rp.part.source,
+                    "radius_m": rp.part.radius,
+                    "centre_m": [float(x) for x in rp.part.centre],
+                    "n_points": rp.part.n_points,
+                    "n_grasps": rp.part.n_grasps,
+                    "generality": rp.generality,
+                    "stderr": rp.stderr,
+                }
+            )
+        for k in config.ks:
+            top_k = PartDictionary(dictionary.parts[:k], c=dictionary.c)
+            poses, got = _sample_poses(top_k, models[name], config.n_eval, _seed(config, 3 + k, i))
+            batch = execute_poses(
+                meshes[name],
+                poses,
+                settings=config.sim,
+                workers=workers,
+                scheduler=scheduler,
+                checkpoint=out / "checkpoints" / f"transfer-k{k}-{name}",
+                progress=f"transferred grasps on {name} (K={k})",
+            )
+            transfer_rows[k][name] = _row(name, batch)
+            fold[f"k{k}"] = {
+                "successes": int(batch.success.sum()),
+                "total": len(batch),
+                "part_weights": [float(w) for w in got.part_weights],
+                "successes_by_part": [
+                    int((batch.success & (got.part == j)).sum()) for j in range(k)
+                ],
+                "grasps_by_part": [int((got.part == j).sum()) for j in range(k)],
+            }
+            _say(log, f"{name}, K={k}: {fold[f'k{k}']['successes']} of {len(batch)} succeeded")
+        folds.append(fold)
+    for k in config.ks:
+        stem = "table1" if k == 1 else f"table1_k{k}"
+        write_table(
+            list(transfer_rows[k].values()),
+            out / f"{stem}.md",
+            out / f"{stem}.csv",
+            f"Table I: grasps transferred to a new object (K = {k})",
+        )
+    k_main = 1 if 1 in config.ks else min(config.ks)
+    table3 = _write_table3(out, planner_rows, transfer_rows[k_main])
+    result = {
+        "schema": "edgeparts.experiment.paper-sim",
+        "version": 1,
+        "config": config.as_dict(),
+        "seeds": {
+            name: {
+                "planner_points": _seed(config, 0, i),
+                "grasps": _seed(config, 1, i),
+                "parts": _seed(config, 2, i),
+                **{f"transfer_k{k}": _seed(config, 3 + k, i) for k in config.ks},
+            }
+            for i, name in enumerate(config.objects)
+        },
+        "quality": {
+            "measure": "Ferrari-Canny epsilon, L1 wrench space",
+            "mu": config.sim.mu,
+            "cone_edges": config.sim.n_edges,
+            "torque_scale_m": {n: meshes[n].max_radius(meshes[n].centre_of_mass()) for n in meshes},
+            "threshold": config.sim.threshold,
+        },
+        "table2": {n: r.as_dict() for n, r in planner_rows.items()},
+        "table1": {
+            str(k): {n: r.as_dict() for n, r in rows.items()} for k, rows in transfer_rows.items()
+        },
+        "table3": table3,
+        "folds": folds,
+        "paper": {k: {n: list(v) for n, v in t.items()} for k, t in PAPER_TABLES.items()},
+        "wall_time_s": time.perf_counter() - started,
+    }
+    write_text_atomic(out / "experiment.json", json.dumps(result, indent=2) + "\n")
+    return result

@@ -1,0 +1,180 @@
+"""Tests of edgeparts.sim.simulate and edgeparts.sim.experiment, and their commands."""
+
+from __future__ import annotations
+
+import csv
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from edgeparts import io
+from edgeparts.errors import InputError
+from edgeparts.pipelines.cli import main
+from edgeparts.sim import objects
+from edgeparts.sim.experiment import ExperimentConfig, run_paper_sim
+from edgeparts.sim.grasping import GraspStatus
+from edgeparts.sim.simulate import (
+    SimSettings,
+    build_model,
+    execute_poses,
+    mass_centre,
+    planner_points,
+    simulate_grasps,
+)
+
+
+@pytest.fixture(scope="module")
+def mug():
+    return objects.mug(segments=24, tube_segments=8)
+
+
+@pytest.fixture(scope="module")
+def cloud(mug):
+    return planner_points(mug, np.random.default_rng(0), n=20_000)
+
+
+@pytest.fixture(scope="module")
+def batch(mug, cloud):
+    return simulate_grasps(mug, *cloud, 120, seed=3, batch=30, progress=None)
+
+
+def test_settings_are_validated_and_recorded():
+    assert SimSettings().as_dict()["mu"] == 0.3
+    with pytest.raises(InputError, match="mu"):
+        SimSettings(mu=-1.0)
+    with pytest.raises(InputError, match="backoff"):
+        SimSettings(backoff=float("nan"))
+    with pytest.raises(InputError, match="spread"):
+        SimSettings(spread=4.0)
+
+
+def test_simulated_grasps_have_shapes_and_plausible_outcomes(batch):
+    assert len(batch) == 120
+    assert batch.requested.shape == batch.reached.shape == (120, 4, 4)
+    assert set(batch.statuses) <= set(GraspStatus)
+    ok = batch.status == list(GraspStatus).index(GraspStatus.OK)
+    assert ok.mean() > 0.8  # the planner's starts are rarely in collision
+    assert np.all(batch.epsilon[~ok] == 0)
+    assert np.all(batch.epsilon >= 0)
+    # NOTES.md: ~12.8% of random surface-normal grasps on a mug succeed at mu = 0.3.
+    assert 0.03 < batch.success.mean() < 0.4
+    # The hand closed on the approach line of the requested pose: same axis, moved along z.
+    z = batch.requested[ok][:, :3, 2]
+    np.testing.assert_allclose(batch.reached[ok][:, :3, :3], batch.requested[ok][:, :3, :3])
+    moved = batch.reached[ok][:, :3, 3] - batch.requested[ok][:, :3, 3]
+    np.testing.assert_allclose(np.cross(moved, z), 0.0, atol=1e-9)
+
+
+def test_results_do_not_depend_on_workers_and_resume(mug, cloud, batch, tmp_path):
+    other = simulate_grasps(mug, *cloud, 120, seed=3, batch=30, workers=2, progress=None)
+    np.testing.assert_array_equal(other.epsilon, batch.epsilon)
+    np.testing.assert_array_equal(other.reached, batch.reached)
+    ck = tmp_path / "ck"
+    first = simulate_grasps(mug, *cloud, 120, seed=3, batch=30, checkpoint=ck, progress=None)
+    (ck / "task-000002.npz").unlink()  # as if the run had stopped before this batch
+    resumed = simulate_grasps(mug, *cloud, 120, seed=3, batch=30, checkpoint=ck, progress=None)
+    np.testing.assert_array_equal(resumed.epsilon, first.epsilon)
+    np.testing.assert_array_equal(first.epsilon, batch.epsilon)
+    with pytest.raises(InputError, match="another run"):
+        simulate_grasps(mug, *cloud, 120, seed=4, batch=30, checkpoint=ck, progress=None)
+    with pytest.raises(InputError, match="number of grasps"):
+        simulate_grasps(mug, *cloud, 0, seed=3, progress=None)
+
+
+def test_successful_grasps_replay_and_make_the_model(mug, cloud, batch):
+    # Executing the reached poses of the successes again (backed off, approached) succeeds.
+    again = execute_poses(mug, batch.reached[batch.success], progress=None)
+    assert again.success.mean() > 0.85
+    model = build_model(mug, *cloud, batch, np.random.default_rng(1), n_points=500)
+    assert model.n_points == 500
+    assert model.n_grasps == batch.success.sum()
+    executed = batch.status == list(GraspStatus).index(GraspStatus.OK)
+    assert model.n_failed_grasps == (executed & ~batch.success).sum()
+    assert model.metadata["grasps_tried"] == 120
+    np.testing.assert_allclose(model.grasps.positions_, batch.reached[batch.success][:, :3, 3])
+    strict = type(batch)(**batch.arrays(), threshold=10.0)
+    with pytest.raises(InputError, match="None of the 120"):
+        build_model(mug, *cloud, strict, np.random.default_rng(1))
+    with pytest.raises(InputError, match="shape"):
+        execute_poses(mug, np.eye(4))
+
+
+def test_open_meshes_take_torques_about_their_surface_centroid():
+    mesh = objects.pybullet_mug()
+    with pytest.warns(UserWarning, match="not watertight"):
+        centre = mass_centre(mesh)
+    assert np.all(np.isfinite(centre))
+    closed = objects.mug(segments=24)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_allclose(mass_centre(closed), closed.centre_of_mass())
+
+
+def test_simulate_command_writes_a_model(tmp_path, capsys):
+    out = tmp_path / "mug.npz"
+    argv = ["simulate", "grasps", "mug", "--grasps", "60", "--points", "300", "-o", str(out)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "successes:" in printed
+    assert "mu=0.3" in printed
+    model = io.load_model(out)
+    assert model.name == "mug"
+    assert model.n_points == 300
+    assert main(["simulate", "grasps", "spoon", "-o", str(out)]) == 2
+    assert "Unknown object 'spoon'" in capsys.readouterr().err
+    assert main(["simulate", "grasps", str(tmp_path / "x.obj"), "-o", str(out)]) == 2
+    assert "no such mesh file" in capsys.readouterr().err
+    assert main(["simulate", "grasps", "mug", "--mu", "-2", "-o", str(out)]) == 2
+    assert "mu" in capsys.readouterr().err
+
+
+def test_experiment_config_is_validated():
+    with pytest.raises(InputError, match="three distinct objects"):
+        ExperimentConfig(objects=("mug", "goblet"))
+    with pytest.raises(InputError, match="three distinct objects"):
+        ExperimentConfig(objects=("mug", "goblet", "spoon"))
+    with pytest.raises(InputError, match="n_eval"):
+        ExperimentConfig(n_eval=0)
+    with pytest.raises(InputError, match="dictionary sizes"):
+        ExperimentConfig(ks=(0,))
+
+
+def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
+    config = ExperimentConfig(
+        objects=("goblet", "mug", "wine_glass"),
+        n_grasps=400,
+        n_parts=3,
+        n_eval=60,
+        ks=(1, 2),
+        bc_samples=300,
+        n_points=400,
+        segments=16,
+    )
+    out = tmp_path / "run"
+    result = run_paper_sim(config, out, workers=1, log=None)
+    for name in ("table1", "table1_k2", "table2", "table3"):
+        assert (out / f"{name}.md").is_file()
+        assert (out / f"{name}.csv").is_file()
+    assert (out / "table3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with open(out / "table2.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["label"] for r in rows] == list(config.objects)
+    for r in rows:
+        assert int(r["total"]) == 400
+    stored = json.loads((out / "experiment.json").read_text())
+    assert stored["config"]["n_grasps"] == 400
+    assert stored["quality"]["mu"] == 0.3
+    assert len(stored["folds"]) == 3
+    for fold in stored["folds"]:
+        assert fold["held_out"] not in {p["source"] for p in fold["parts"]}
+        assert fold["k1"]["total"] == 60
+        assert sum(fold["k2"]["grasps_by_part"]) == 60
+    for name in config.objects:
+        assert io.load_model(out / "models" / f"{name}.npz").n_grasps > 0
+        assert io.load_dictionary(out / "dictionaries" / f"{name}.npz").k == 2
+    # Rerunning resumes from the checkpoints and reproduces every number.
+    again = run_paper_sim(config, out, workers=1, log=None)
+    for key in ("table1", "table2", "table3", "folds", "seeds"):
+        assert again[key] == result[key]
