@@ -566,6 +566,7 @@ def transfer(
     rng: np.random.Generator,
     n_poses: int = 64,
     options: AlignmentOptions | None = None,
+    sample_bandwidth: tuple[float, float] | None = None,
 ) -> TransferredGrasps:
     """Grasps for a novel object from its visual model alone (Eq. 12).
 
@@ -583,6 +584,12 @@ def transfer(
     n_poses : int
         Sampled alignments per part.
     options : AlignmentOptions, optional
+    sample_bandwidth : (metres, radians), optional
+        Draw the grasps from h_delta's kernels with this bandwidth instead of the parts'
+        (h_delta itself, its ``log_density`` and ``density``, keep the parts' kernels). A
+        broad kernel makes the Bhattacharyya comparisons of ranking smooth, but its noise
+        spoils grasps that need precision (Ferrari-Canny successes break under a few
+        degrees); executing a narrower draw tests the transferred grasps themselves.
 
     Returns
     -------
@@ -621,7 +628,12 @@ def transfer(
         params["position_bandwidth"], params["orientation_bandwidth"], kernel=params["kernel"]
     ).fit(np.concatenate(positions), np.concatenate(quats), w_all)
     owners = np.concatenate(owner)
-    sp, sq, kernel = density.sample_with_kernels(n_grasps, rng=rng)
+    sampler = density
+    if sample_bandwidth is not None:
+        sampler = PoseDensity(*sample_bandwidth, kernel=params["kernel"]).fit(
+            density.positions_, density.quaternions_, density.weights_
+        )
+    sp, sq, kernel = sampler.sample_with_kernels(n_grasps, rng=rng)
     part_of = owners[kernel]
     return TransferredGrasps(
         positions=sp,

@@ -4,8 +4,10 @@ The foundation: a mug's surface density and grasp density, their normalisation, 
 Bhattacharyya coefficients under known perturbations, evaluation speed, and the file
 formats. Then part learning (Sec. IV): a library of objects with different bodies and one
 shared handle (:mod:`edgeparts.testbed`), candidate parts ranked by generality, and grasps
-transferred to a held-out cone with the same handle, scored by how many land near it.
-Later issues extend it with simulation, stereo and bags.
+transferred to a held-out cone with the same handle, scored by how many land near it. Then
+the paper's simulated experiment (Sec. V-A) at a reduced scale: PyBullet grasps on three
+generated objects, parts learned without each, transferred grasps executed and scored.
+Later issues extend it with stereo and bags.
 """
 
 from __future__ import annotations
@@ -230,4 +232,36 @@ def run_demo(output: Path, *, seed: int = 0, n_points: int = 2000) -> DemoReport
     report.files.extend(files)
 
     _demo_parts(output, seed, rng, report)
+    _demo_simulation(output / "paper_sim", seed, report)
     return report
+
+
+def _demo_simulation(output: Path, seed: int, report: DemoReport) -> None:
+    """The paper's simulated experiment (Sec. V-A) at a reduced scale, three objects."""
+    from edgeparts.sim.experiment import ExperimentConfig, run_paper_sim
+
+    config = ExperimentConfig(
+        objects=("goblet", "mug", "teapot"),
+        n_grasps=800,
+        n_parts=10,
+        n_eval=300,
+        ks=(1,),
+        bc_samples=1000,
+        n_points=1000,
+        segments=24,
+        seed=seed,
+    )
+    start = time.perf_counter()
+    result = run_paper_sim(config, output, log=None)
+    report.add(
+        "simulated leave-one-out (Sec. V-A, reduced)",
+        f"3 objects, 800 surface-normal grasps each, 10 parts per fold, 300 transferred "
+        f"grasps executed per object, mu {config.sim.mu:g}, in {time.perf_counter() - start:.0f} s",
+    )
+    for row in result["table3"]:
+        report.add(
+            f"{row['object']}: planner -> transfer",
+            f"{100 * row['planner']:.1f}% -> {100 * row['transfer']:.1f}% ({row['ratio']:.2f}x)",
+        )
+    for name in ("table1.md", "table2.md", "table3.md", "table3.png", "experiment.json"):
+        report.files.append(output / name)

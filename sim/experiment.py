@@ -86,9 +86,13 @@ class ExperimentConfig:
     visual_bandwidth : (metres, radians)
         Kernel of the surface densities v_o.
     grasp_bandwidth : (metres, radians)
-        Kernel of the grasp densities. Narrow in orientation: Ferrari-Canny successes are
-        fragile, and grasps sampled from an object's own g_o succeed 8 / 18 / 34 % of the
-        time at sigma = 0.3 / 0.15 / 0.05 rad on the mug (the planner: 15 %).
+        Kernel of the grasp densities, used for ranking (broad: Bhattacharyya coefficients
+        of narrow 6-D kernels are tiny and noisy, ~0.03 at 0.05 rad).
+    sample_bandwidth : (metres, radians)
+        Kernel with which transferred grasps are drawn from h_delta for execution (see
+        :func:`edgeparts.parts.transfer`). Narrow: Ferrari-Canny successes are fragile;
+        grasps drawn from the mug's own g_o succeed 8 / 18 / 34 / 43 % of the time at
+        (5 mm, 0.3) / (3 mm, 0.15) / (2 mm, 0.05) / (1 mm, 0.03 rad), the planner 15 %.
     segments : int
         Angular resolution of the generated meshes (32: 2-3k triangles).
     seed : int
@@ -104,7 +108,8 @@ class ExperimentConfig:
     n_points: int = 2000
     bc_samples: int = 4000
     visual_bandwidth: tuple[float, float] = (0.004, 0.3)
-    grasp_bandwidth: tuple[float, float] = (0.004, 0.05)
+    grasp_bandwidth: tuple[float, float] = (0.005, 0.3)
+    sample_bandwidth: tuple[float, float] = (0.002, 0.03)
     segments: int = 32
     seed: int = 0
     sim: SimSettings = field(default_factory=SimSettings)
@@ -147,6 +152,7 @@ class ExperimentConfig:
             "bc_samples": self.bc_samples,
             "visual_bandwidth": list(self.visual_bandwidth),
             "grasp_bandwidth": list(self.grasp_bandwidth),
+            "sample_bandwidth": list(self.sample_bandwidth),
             "segments": self.segments,
             "seed": self.seed,
             "sim": self.sim.as_dict(),
@@ -204,8 +210,20 @@ def _training_model(
     return model, grasps
 
 
-def _sample_poses(dictionary: PartDictionary, model: ObjectModel, n: int, seed: int):
-    got = transfer(dictionary, model.visual, n_grasps=n, rng=np.random.default_rng(seed))
+def _sample_poses(
+    dictionary: PartDictionary,
+    model: ObjectModel,
+    n: int,
+    seed: int,
+    bandwidth: tuple[float, float],
+):
+    got = transfer(
+        dictionary,
+        model.visual,
+        n_grasps=n,
+        rng=np.random.default_rng(seed),
+        sample_bandwidth=bandwidth,
+    )
     poses = np.tile(np.eye(4), (n, 1, 1))
     poses[:, :3, :3] = geometry.matrix_from_quaternion(got.quaternions)
     poses[:, :3, 3] = got.positions
@@ -329,7 +347,9 @@ def run_paper_sim(
             )
         for k in config.ks:
             top_k = PartDictionary(dictionary.parts[:k], c=dictionary.c)
-            poses, got = _sample_poses(top_k, models[name], config.n_eval, _seed(config, 3 + k, i))
+            poses, got = _sample_poses(
+                top_k, models[name], config.n_eval, _seed(config, 3 + k, i), config.sample_bandwidth
+            )
             batch = execute_poses(
                 meshes[name],
                 poses,

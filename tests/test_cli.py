@@ -36,6 +36,11 @@ def test_demo_runs_and_writes_its_files(tmp_path, capsys):
     ply = io.read_ply(tmp_path / "out" / "mug_surface.ply")
     assert ply["x"].shape == (2000,)
     assert (tmp_path / "out" / "mug_grasps_nuklei.xml").stat().st_size > 0
+    # The reduced simulated experiment: one planner -> transfer row per object, its files.
+    assert out.count("planner -> transfer") == 3
+    sim = tmp_path / "out" / "paper_sim"
+    assert (sim / "table3.png").read_bytes()[:4] == b"\x89PNG"
+    assert "Table III" in (sim / "table3.md").read_text()
 
 
 @pytest.fixture

@@ -190,6 +190,30 @@ def test_transfer_to_a_new_object_lands_on_its_handle(ranking):
     assert near.mean() > 0.4  # measured 0.54-0.77 over seeds
 
 
+def test_transfer_draws_grasps_with_a_narrower_kernel_on_request(ranking):
+    dictionary, _ = ranking
+    p, n = testbed.handled_object("cone", 1200, np.random.default_rng(12))
+    visual = OrientedPointDensity(*VISUAL, symmetry="directed").fit(p, n)
+    offsets = []
+    for bandwidth in (None, (0.001, 0.02)):
+        got = transfer(
+            dictionary,
+            visual,
+            n_grasps=300,
+            rng=np.random.default_rng(3),
+            sample_bandwidth=bandwidth,
+        )
+        centres = got.density.positions_
+        d = np.linalg.norm(got.positions[:, None] - centres[None], axis=2).min(axis=1)
+        offsets.append(np.median(d))
+        assert np.all(np.isfinite(got.log_density))  # still h_delta's own density
+    # Per-axis std 1 mm instead of the parts' 5 mm: the draws hug the kernel centres. The
+    # distance to the nearest centre is at most that to the draw's own centre, whose median
+    # is 1.54 mm for a 1 mm Gaussian; the parts' kernels leave the draws farther out.
+    assert offsets[1] < 0.0016
+    assert offsets[0] > 1.3 * offsets[1]
+
+
 def test_ranking_resumes_after_an_interruption(library, tmp_path):
     small = ObjectLibrary([library["cylinder"], library["box"]])
     kwargs = {"n_parts": 4, "keep": 2, "seed": 3, "n_samples": 500, "progress": None}
