@@ -252,7 +252,7 @@ def _demo_simulation(output: Path, seed: int, report: DemoReport) -> None:
         seed=seed,
     )
     start = time.perf_counter()
-    result = run_paper_sim(config, output, log=None)
+    result = run_paper_sim(config, output, workers=2, log=None)
     report.add(
         "simulated leave-one-out (Sec. V-A, reduced)",
         f"3 objects, 800 surface-normal grasps each, 10 parts per fold, 300 transferred "

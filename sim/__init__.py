@@ -8,8 +8,8 @@ dynamic lift-and-shake oracle (:mod:`~edgeparts.sim.dynamics`), batches of simul
 and object models (:mod:`~edgeparts.sim.simulate`) and the leave-one-out experiment of the
 paper's Sec. V-A (:mod:`~edgeparts.sim.experiment`, tables via :mod:`~edgeparts.sim.stats`).
 
-Importing it imports PyBullet once with its build banner (printed on file descriptor 1)
-silenced, so command output stays clean.
+Importing it imports PyBullet once with its build banner (printed on file descriptor 2)
+silenced, so command output and progress bars stay clean.
 """
 
 from __future__ import annotations
@@ -18,17 +18,28 @@ import os
 import sys
 
 
+def _flush_c_stdio() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # pragma: no cover - no C library to flush
+        pass
+
+
 def _import_pybullet_quietly() -> None:
     if "pybullet" in sys.modules:
         return
-    sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = os.dup(2)
     try:
         with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
+            os.dup2(devnull.fileno(), 2)
             import pybullet  # noqa: F401
+
+            _flush_c_stdio()  # in case C buffered the banner
     finally:
-        os.dup2(saved, 1)
+        os.dup2(saved, 2)
         os.close(saved)
 
 

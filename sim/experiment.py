@@ -10,7 +10,8 @@ Everything lands in one output folder, with checkpoints, so an interrupted run r
 
 - ``models/NAME.npz`` training models, ``dictionaries/NAME.npz`` parts learned without NAME;
 - ``table1.md/.csv`` (K = 1), ``table1_k{K}.md/.csv``, ``table2.md/.csv``,
-  ``table3.md/.csv``, ``table3.png``;
+  ``table3.md/.csv``, ``table3.png`` (with a reference column: grasps drawn from each
+  object's own g_o, what a perfect transfer could reach);
 - ``experiment.json``: every parameter, seed, chosen part and count;
 - ``checkpoints/``: finished batches of grasps and parts.
 """
@@ -30,6 +31,7 @@ from edgeparts import geometry, io
 from edgeparts.errors import InputError
 from edgeparts.io.files import write_text_atomic
 from edgeparts.models import ObjectLibrary, ObjectModel, PartDictionary
+from edgeparts.parallel import run_tasks, task_seeds
 from edgeparts.parts import rank_parts, transfer
 from edgeparts.sim.objects import OBJECTS, Mesh
 from edgeparts.sim.simulate import (
@@ -42,7 +44,7 @@ from edgeparts.sim.simulate import (
 )
 from edgeparts.sim.stats import RateRow, rate_bar_chart, write_table
 
-__all__ = ["PAPER_TABLES", "ExperimentConfig", "run_paper_sim"]
+__all__ = ["PAPER_TABLES", "ExperimentConfig", "dynamic_check", "run_paper_sim"]
 
 # The paper's Tables I and II: (successes, total) per object.
 PAPER_TABLES = {
@@ -230,23 +232,46 @@ def _sample_poses(
     return poses, got
 
 
+def _own_poses(model: ObjectModel, n: int, seed: int, bandwidth: tuple[float, float]) -> np.ndarray:
+    """``n`` palm poses drawn from the model's own g_o kernels with ``bandwidth``."""
+    g = model.grasps
+    if g is None:  # pragma: no cover - training models always have grasps
+        msg = f"Model {model.name!r} has no grasps."
+        raise InputError(msg)
+    narrow = type(g)(*bandwidth).fit(g.positions_, g.quaternions_, g.weights_)
+    p, q = narrow.sample(n, rng=np.random.default_rng(seed))
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = geometry.matrix_from_quaternion(q)
+    poses[:, :3, 3] = p
+    return poses
+
+
 def _row(label: str, batch: GraspBatch) -> RateRow:
     return RateRow.from_counts(label, int(batch.success.sum()), len(batch))
 
 
 def _write_table3(
-    out: Path, planner: dict[str, RateRow], transferred: dict[str, RateRow]
+    out: Path,
+    planner: dict[str, RateRow],
+    transferred: dict[str, RateRow],
+    own: dict[str, RateRow],
 ) -> list[dict[str, Any]]:
     rows = []
     lines = [
         "# Table III: success rates, surface-normal planner vs grasp transfer (K = 1)",
         "",
-        "| object | planner | transfer | ratio | paper planner | paper transfer | paper ratio |",
-        "|---|---|---|---|---|---|---|",
+        "The own-g_o column draws grasps from the object's own grasp density with the same "
+        "kernel as the transferred ones: what a perfect transfer could reach.",
+        "",
+        "| object | planner | transfer | ratio | own g_o | paper planner | paper transfer "
+        "| paper ratio |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    csv = ["object,planner_rate,transfer_rate,ratio,paper_planner_rate,paper_transfer_rate"]
+    csv = [
+        "object,planner_rate,transfer_rate,ratio,own_rate,paper_planner_rate,paper_transfer_rate"
+    ]
     for name, prow in planner.items():
-        trow = transferred[name]
+        trow, orow = transferred[name], own[name]
         ratio = trow.rate / prow.rate if prow.rate > 0 else math.inf
         pp = PAPER_TABLES["planner"].get(name)
         pt = PAPER_TABLES["transfer"].get(name)
@@ -254,15 +279,29 @@ def _write_table3(
         tr = pt[0] / pt[1] if pt else math.nan
         lines.append(
             f"| {name} | {100 * prow.rate:.1f}% | {100 * trow.rate:.1f}% | {ratio:.2f}x "
-            f"| {100 * pr:.1f}% | {100 * tr:.1f}% | {tr / pr:.2f}x |"
+            f"| {100 * orow.rate:.1f}% | {100 * pr:.1f}% | {100 * tr:.1f}% | {tr / pr:.2f}x |"
         )
-        csv.append(f"{name},{prow.rate:.6f},{trow.rate:.6f},{ratio:.6f},{pr:.6f},{tr:.6f}")
-        rows.append({"object": name, "planner": prow.rate, "transfer": trow.rate, "ratio": ratio})
+        csv.append(
+            f"{name},{prow.rate:.6f},{trow.rate:.6f},{ratio:.6f},{orow.rate:.6f},{pr:.6f},{tr:.6f}"
+        )
+        rows.append(
+            {
+                "object": name,
+                "planner": prow.rate,
+                "transfer": trow.rate,
+                "ratio": ratio,
+                "own": orow.rate,
+            }
+        )
     write_text_atomic(out / "table3.md", "\n".join(lines) + "\n")
     write_text_atomic(out / "table3.csv", "\n".join(csv) + "\n")
     bars = []
     for name in planner:
-        for label, row in (("planner", planner[name]), ("transfer", transferred[name])):
+        for label, row in (
+            ("planner", planner[name]),
+            ("transfer", transferred[name]),
+            ("own g_o", own[name]),
+        ):
             bars.append(RateRow.from_counts(f"{name}\n{label}", row.successes, row.total))
     rate_bar_chart(bars, out / "table3.png", "Table III: planner vs grasp transfer", "success rate")
     return rows
@@ -380,7 +419,22 @@ def run_paper_sim(
             f"Table I: grasps transferred to a new object (K = {k})",
         )
     k_main = 1 if 1 in config.ks else min(config.ks)
-    table3 = _write_table3(out, planner_rows, transfer_rows[k_main])
+    own_rows = {}
+    for i, name in enumerate(config.objects):
+        poses = _own_poses(
+            models[name], config.n_eval, _seed(config, 3, i), config.sample_bandwidth
+        )
+        batch = execute_poses(
+            meshes[name],
+            poses,
+            settings=config.sim,
+            workers=workers,
+            scheduler=scheduler,
+            checkpoint=out / "checkpoints" / f"own-{name}",
+            progress=f"grasps from {name}'s own g_o",
+        )
+        own_rows[name] = _row(name, batch)
+    table3 = _write_table3(out, planner_rows, transfer_rows[k_main], own_rows)
     result = {
         "schema": "edgeparts.experiment.paper-sim",
         "version": 1,
@@ -390,6 +444,7 @@ def run_paper_sim(
                 "planner_points": _seed(config, 0, i),
                 "grasps": _seed(config, 1, i),
                 "parts": _seed(config, 2, i),
+                "own_g_o": _seed(config, 3, i),
                 **{f"transfer_k{k}": _seed(config, 3 + k, i) for k in config.ks},
             }
             for i, name in enumerate(config.objects)
@@ -406,9 +461,123 @@ def run_paper_sim(
             str(k): {n: r.as_dict() for n, r in rows.items()} for k, rows in transfer_rows.items()
         },
         "table3": table3,
+        "own": {n: r.as_dict() for n, r in own_rows.items()},
         "folds": folds,
         "paper": {k: {n: list(v) for n, v in t.items()} for k, t in PAPER_TABLES.items()},
         "wall_time_s": time.perf_counter() - started,
     }
     write_text_atomic(out / "experiment.json", json.dumps(result, indent=2) + "\n")
     return result
+
+
+# -- the dynamic oracle -----------------------------------------------------------------------
+
+
+def _dynamic_task(shared: tuple, task: tuple, seed: np.random.SeedSequence) -> np.ndarray:
+    """(n, 2) of (epsilon, held) for each pose of ``task = (object name, poses)``."""
+    from edgeparts.sim.dynamics import lift_test
+    from edgeparts.sim.grasping import GraspStatus, execute_grasp
+    from edgeparts.sim.quality import ferrari_canny
+    from edgeparts.sim.simulate import _world
+
+    meshes, settings = shared
+    name, poses = task
+    mesh = meshes[name]
+    client, hand, body, centre, scale = _world(mesh)
+    rng = np.random.default_rng(seed)
+    out = np.zeros((len(poses), 2))
+    for i, pose in enumerate(poses):
+        res = execute_grasp(
+            client, hand, body, pose, spread=settings.spread, backoff=settings.backoff
+        )
+        if res.status is not GraspStatus.OK or res.n_contacts == 0:
+            continue
+        q = ferrari_canny(res.positions, res.normals, centre, scale, settings.quality())
+        dyn = lift_test(mesh, res, mu=settings.mu, rng=rng, closing=0.1)
+        out[i] = (q.epsilon, float(dyn.held))
+    return out
+
+
+def dynamic_check(
+    config: ExperimentConfig,
+    output: str | Path,
+    *,
+    n: int = 200,
+    workers: int = 1,
+    scheduler: Any = None,
+) -> dict[str, Any]:
+    """The stricter oracle on a finished run: held rates of planner and transferred grasps.
+
+    For each object, the first ``n`` executed surface-normal grasps and the first ``n``
+    executed K = 1 transferred grasps of the run in ``output`` are executed again and
+    replayed with dynamics (:func:`edgeparts.sim.dynamics.lift_test`: squeeze with finite
+    force, fingers closing at most 0.1 rad beyond contact, lift 12 cm, shake). Writes
+    ``table_dynamic.md`` and ``.csv`` (held rates, and how often epsilon and the dynamic
+    test agree) and returns them.
+    """
+    from edgeparts.parallel import ResultStore
+    from edgeparts.sim.grasping import GraspStatus
+    from edgeparts.sim.simulate import GraspBatch
+
+    out = Path(output)
+    meshes = {name: OBJECTS[name](segments=config.segments) for name in config.objects}
+    tasks = []
+    for name in config.objects:
+        for kind, folder in (("planner", f"grasps-{name}"), ("transfer", f"transfer-k1-{name}")):
+            path = out / "checkpoints" / folder
+            manifest = path / "manifest.json"
+            if not manifest.is_file():
+                msg = f"{path} holds no finished run; run the experiment before its dynamic check."
+                raise InputError(msg)
+            store = ResultStore(path, json.loads(manifest.read_text())["key"])
+            parts = [
+                GraspBatch(**a, threshold=config.sim.threshold)
+                for _, a in store.read_all().values()
+            ]
+            batch = GraspBatch.concatenate(parts, config.sim.threshold)
+            ok = batch.status == list(GraspStatus).index(GraspStatus.OK)
+            executed = batch.requested[ok][:n]
+            for start in range(0, len(executed), 25):
+                tasks.append((name, kind, executed[start : start + 25]))
+    results = run_tasks(
+        _dynamic_task,
+        [(name, poses) for name, _, poses in tasks],
+        shared=(meshes, config.sim),
+        seeds=task_seeds(config.seed, len(tasks)),
+        workers=workers,
+        scheduler=scheduler,
+        progress="dynamic replays",
+    )
+    table: dict[str, dict[str, Any]] = {}
+    for i, (name, kind, _) in enumerate(tasks):
+        entry = table.setdefault(name, {}).setdefault(kind, [])
+        entry.append(results[i])
+    lines = [
+        "# Dynamic oracle: lift and shake (held) vs Ferrari-Canny (epsilon > "
+        f"{config.sim.threshold:g}), mu {config.sim.mu:g}",
+        "",
+        "| object | planner held | transfer held | planner eps ok | transfer eps ok | agreement |",
+        "|---|---|---|---|---|---|",
+    ]
+    csv = ["object,planner_held,planner_total,transfer_held,transfer_total,agreement"]
+    summary: dict[str, Any] = {}
+    for name, kinds in table.items():
+        rows = {k: np.concatenate(v) for k, v in kinds.items()}
+        held = {k: int(r[:, 1].sum()) for k, r in rows.items()}
+        eps_ok = {k: int((r[:, 0] > config.sim.threshold).sum()) for k, r in rows.items()}
+        tot = {k: len(r) for k, r in rows.items()}
+        both = np.concatenate(list(rows.values()))
+        agree = float(np.mean((both[:, 0] > config.sim.threshold) == (both[:, 1] > 0)))
+        lines.append(
+            f"| {name} | {held['planner']}/{tot['planner']} | {held['transfer']}/{tot['transfer']} "
+            f"| {eps_ok['planner']}/{tot['planner']} | {eps_ok['transfer']}/{tot['transfer']} "
+            f"| {100 * agree:.0f}% |"
+        )
+        csv.append(
+            f"{name},{held['planner']},{tot['planner']},{held['transfer']},{tot['transfer']},"
+            f"{agree:.4f}"
+        )
+        summary[name] = {"held": held, "epsilon_success": eps_ok, "total": tot, "agreement": agree}
+    write_text_atomic(out / "table_dynamic.md", "\n".join(lines) + "\n")
+    write_text_atomic(out / "table_dynamic.csv", "\n".join(csv) + "\n")
+    return summary

@@ -13,7 +13,7 @@ from edgeparts import io
 from edgeparts.errors import InputError
 from edgeparts.pipelines.cli import main
 from edgeparts.sim import objects
-from edgeparts.sim.experiment import ExperimentConfig, run_paper_sim
+from edgeparts.sim.experiment import ExperimentConfig, dynamic_check, run_paper_sim
 from edgeparts.sim.grasping import GraspStatus
 from edgeparts.sim.simulate import (
     SimSettings,
@@ -163,6 +163,13 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
     assert [r["label"] for r in rows] == list(config.objects)
     for r in rows:
         assert int(r["total"]) == 400
+    with open(out / "table3.csv", newline="") as f:
+        table3 = list(csv.DictReader(f))
+    assert [r["object"] for r in table3] == list(config.objects)
+    for r in table3:
+        assert 0 <= float(r["own_rate"]) <= 1
+        ratio = float(r["transfer_rate"]) / float(r["planner_rate"])
+        assert float(r["ratio"]) == pytest.approx(ratio, rel=1e-4)  # 6 decimals in the CSV
     stored = json.loads((out / "experiment.json").read_text())
     assert stored["config"]["n_grasps"] == 400
     assert stored["quality"]["mu"] == 0.3
@@ -174,6 +181,13 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
     for name in config.objects:
         assert io.load_model(out / "models" / f"{name}.npz").n_grasps > 0
         assert io.load_dictionary(out / "dictionaries" / f"{name}.npz").k == 2
+    # The dynamic oracle on the finished run: held counts within the replayed totals.
+    dynamic = dynamic_check(config, out, n=6)
+    assert set(dynamic) == set(config.objects)
+    for entry in dynamic.values():
+        assert 0 <= entry["held"]["transfer"] <= entry["total"]["transfer"] <= 6
+        assert 0 <= entry["agreement"] <= 1
+    assert "transfer held" in (out / "table_dynamic.md").read_text()
     # Rerunning resumes from the checkpoints and reproduces every number.
     again = run_paper_sim(config, out, workers=1, log=None)
     for key in ("table1", "table2", "table3", "folds", "seeds"):

@@ -6,7 +6,9 @@ mug, teapot and wine glass: a training model from --grasps surface-normal grasps
 and the --k best transferring grasps to the held-out object from its visual model alone
 (Eq. 12), and --eval-grasps grasps sampled from each transferred density executed in
 simulation (Table III compares the two planners). Writes Markdown and CSV tables, a bar
-chart of Table III and experiment.json (every parameter and seed) to --output. Rerunning
+chart of Table III and experiment.json (every parameter and seed) to --output; with
+--dynamic N, N planner and N transferred grasps per object are replayed with dynamics (lift
+and shake) into table_dynamic.md, a second opinion on epsilon. Rerunning
 the same command resumes from the checkpoints in OUTPUT/checkpoints/ and reproduces the
 numbers exactly.
 
@@ -44,6 +46,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--mu", type=float, default=0.3, help="friction coefficient (0.3)")
     e.add_argument("--c", type=float, default=5.0, help="exponent of Eq. 7 (5)")
     e.add_argument("--objects", nargs="+", default=["goblet", "mug", "teapot", "wine_glass"])
+    e.add_argument(
+        "--dynamic",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also replay N planner and N transferred grasps per object with dynamics",
+    )
     e.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     e.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
     e.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
@@ -51,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the experiment and print its tables."""
-    from edgeparts.sim.experiment import ExperimentConfig, run_paper_sim
+    from edgeparts.sim.experiment import ExperimentConfig, dynamic_check, run_paper_sim
     from edgeparts.sim.simulate import SimSettings
 
     if args.output.exists() and not args.output.is_dir():
@@ -76,5 +85,11 @@ def run(args: argparse.Namespace) -> int:
         )
         raise
     print((args.output / "table3.md").read_text(encoding="utf-8"))
+    if args.dynamic < 0:
+        msg = f"Expected --dynamic N >= 0, got {args.dynamic}."
+        raise InputError(msg)
+    if args.dynamic:
+        dynamic_check(config, args.output, n=args.dynamic, workers=args.workers)
+        print((args.output / "table_dynamic.md").read_text(encoding="utf-8"))
     print(f"wall time {result['wall_time_s']:.0f} s; tables, chart and JSON in {args.output}/")
     return 0
