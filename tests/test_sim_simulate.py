@@ -192,3 +192,20 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
     again = run_paper_sim(config, out, workers=1, log=None)
     for key in ("table1", "table2", "table3", "folds", "seeds"):
         assert again[key] == result[key]
+
+
+def test_commands_reject_bad_input_with_one_line(tmp_path, capsys):
+    corrupt = tmp_path / "broken.obj"
+    corrupt.write_text("v 0 0 0\nv 1 0 0\nf 1 2 9\n")
+    assert main(["simulate", "grasps", str(corrupt), "-o", str(tmp_path / "m.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "broken.obj" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "m.npz").exists()
+    argv = ["experiment", "paper-sim", "-o", str(tmp_path / "x"), "--objects", "mug", "spoon"]
+    assert main(argv) == 2
+    assert "three distinct objects" in capsys.readouterr().err
+    assert main(["experiment", "paper-sim", "-o", str(tmp_path / "y"), "--parts", "0"]) == 2
+    assert "n_parts" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    assert not (tmp_path / "y").exists()
