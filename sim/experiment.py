@@ -39,6 +39,7 @@ from edgeparts.sim.simulate import (
     SimSettings,
     build_model,
     execute_poses,
+    load_batches,
     planner_points,
     simulate_grasps,
 )
@@ -124,11 +125,8 @@ class ExperimentConfig:
                 f"got {', '.join(self.objects) or 'none'}."
             )
             raise InputError(msg)
-        for name in ("n_grasps", "n_parts", "n_eval", "n_points", "bc_samples"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                msg = f"Expected {name} to be an int >= 1, got {value!r}."
-                raise InputError(msg)
+        for name in ("n_grasps", "n_parts", "n_eval", "n_points", "bc_samples", "segments"):
+            geometry.check_count(getattr(self, name), name)
         if not self.ks or any(
             isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in self.ks
         ):
@@ -226,10 +224,7 @@ def _sample_poses(
         rng=np.random.default_rng(seed),
         sample_bandwidth=bandwidth,
     )
-    poses = np.tile(np.eye(4), (n, 1, 1))
-    poses[:, :3, :3] = geometry.matrix_from_quaternion(got.quaternions)
-    poses[:, :3, 3] = got.positions
-    return poses, got
+    return geometry.transform_from_pq(got.positions, got.quaternions), got
 
 
 def _own_poses(model: ObjectModel, n: int, seed: int, bandwidth: tuple[float, float]) -> np.ndarray:
@@ -239,11 +234,12 @@ def _own_poses(model: ObjectModel, n: int, seed: int, bandwidth: tuple[float, fl
         msg = f"Model {model.name!r} has no grasps."
         raise InputError(msg)
     narrow = type(g)(*bandwidth).fit(g.positions_, g.quaternions_, g.weights_)
-    p, q = narrow.sample(n, rng=np.random.default_rng(seed))
-    poses = np.tile(np.eye(4), (n, 1, 1))
-    poses[:, :3, :3] = geometry.matrix_from_quaternion(q)
-    poses[:, :3, 3] = p
-    return poses
+    return geometry.transform_from_pq(*narrow.sample(n, rng=np.random.default_rng(seed)))
+
+
+def _meshes(config: ExperimentConfig) -> dict[str, Mesh]:
+    """The experiment's objects, by name, at its mesh resolution."""
+    return {name: OBJECTS[name](segments=config.segments) for name in config.objects}
 
 
 def _row(label: str, batch: GraspBatch) -> RateRow:
@@ -336,7 +332,7 @@ def run_paper_sim(
     for sub in ("models", "dictionaries", "checkpoints"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    meshes = {name: OBJECTS[name](segments=config.segments) for name in config.objects}
+    meshes = _meshes(config)
     models: dict[str, ObjectModel] = {}
     planner_rows: dict[str, RateRow] = {}
     for i, name in enumerate(config.objects):
@@ -515,26 +511,14 @@ def dynamic_check(
     ``table_dynamic.md`` and ``.csv`` (held rates, and how often epsilon and the dynamic
     test agree) and returns them.
     """
-    from edgeparts.parallel import ResultStore
     from edgeparts.sim.grasping import GraspStatus
-    from edgeparts.sim.simulate import GraspBatch
 
     out = Path(output)
-    meshes = {name: OBJECTS[name](segments=config.segments) for name in config.objects}
+    meshes = _meshes(config)
     tasks = []
     for name in config.objects:
         for kind, folder in (("planner", f"grasps-{name}"), ("transfer", f"transfer-k1-{name}")):
-            path = out / "checkpoints" / folder
-            manifest = path / "manifest.json"
-            if not manifest.is_file():
-                msg = f"{path} holds no finished run; run the experiment before its dynamic check."
-                raise InputError(msg)
-            store = ResultStore(path, json.loads(manifest.read_text())["key"])
-            parts = [
-                GraspBatch(**a, threshold=config.sim.threshold)
-                for _, a in store.read_all().values()
-            ]
-            batch = GraspBatch.concatenate(parts, config.sim.threshold)
+            batch = load_batches(out / "checkpoints" / folder, config.sim.threshold)
             ok = batch.status == list(GraspStatus).index(GraspStatus.OK)
             executed = batch.requested[ok][:n]
             for start in range(0, len(executed), 25):

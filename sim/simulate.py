@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import json
 import math
 import warnings
 from dataclasses import asdict, dataclass
@@ -41,6 +42,7 @@ __all__ = [
     "SimSettings",
     "build_model",
     "execute_poses",
+    "load_batches",
     "mass_centre",
     "planner_points",
     "simulate_grasps",
@@ -300,14 +302,35 @@ def _run(
 
 
 def _batches(total: int, batch: int) -> list[int]:
-    if isinstance(total, bool) or not isinstance(total, int | np.integer) or total < 1:
-        msg = f"Expected the number of grasps to be an int >= 1, got {total!r}."
+    total = geometry.check_count(total, "the number of grasps")
+    batch = geometry.check_count(batch, "the batch size")
+    full, rest = divmod(total, batch)
+    return [batch] * full + ([rest] if rest else [])
+
+
+def load_batches(checkpoint: str | Path, threshold: float) -> GraspBatch:
+    """Every finished batch in a checkpoint folder of a finished run, in task order.
+
+    Parameters
+    ----------
+    checkpoint : path
+        A folder written by :func:`simulate_grasps` or :func:`execute_poses`.
+    threshold : float
+        Success is ``epsilon > threshold``.
+
+    Raises
+    ------
+    InputError
+        If the folder holds no run.
+    """
+    path = Path(checkpoint)
+    manifest = path / "manifest.json"
+    if not manifest.is_file():
+        msg = f"{path} holds no run of simulated grasps (no manifest.json); run it first."
         raise InputError(msg)
-    if isinstance(batch, bool) or not isinstance(batch, int | np.integer) or batch < 1:
-        msg = f"Expected the batch size to be an int >= 1, got {batch!r}."
-        raise InputError(msg)
-    full, rest = divmod(int(total), int(batch))
-    return [int(batch)] * full + ([rest] if rest else [])
+    store = ResultStore(path, json.loads(manifest.read_text(encoding="utf-8"))["key"])
+    batches = [GraspBatch(**arrays, threshold=threshold) for _, arrays in store.read_all().values()]
+    return GraspBatch.concatenate(batches, threshold)
 
 
 def simulate_grasps(
