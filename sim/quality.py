@@ -56,7 +56,9 @@ QHULL_OPTIONS = "Qt Qx"
 # 6-D and free of the "wide merge" topology errors that "Qt Qx" raises on about 1 in 500
 # real mug grasps whose wrenches do span 6 dimensions; qhull seeds the joggle, so it is
 # deterministic. On 480 mug grasps it agrees with QHULL_OPTIONS to 5e-10 in epsilon and 2e-8
-# (relative) in volume, not to the 1e-12 of the exact options, so it is only the fallback.
+# (relative) in volume, not to the 1e-12 of the exact options: it is the fallback of the exact
+# hull, and the first choice of ``ferrari_canny(..., volume=False)``, where speed matters and
+# 5e-10 in epsilon is far below the 0.05 threshold.
 JOGGLE_OPTIONS = "QJ"
 _WRENCH_DIM = 6
 _ZERO_NORM = 1e-12
@@ -256,8 +258,10 @@ def ferrari_canny(
         Compute the volume (default). If False, the volume is reported as NaN and the 6-D
         hull is skipped when a cheap test proves epsilon = 0: the contact forces (or the
         torques) lie in a closed half-space through the origin, checked on the 3-D hull of
-        the forces (torques) and verified on the wrenches themselves. Epsilon and success
-        are the same either way; on the PyBullet mug about half of the grasps are skipped.
+        the forces (torques) and verified on the wrenches themselves; the 6-D hull is then
+        the joggled one (:data:`JOGGLE_OPTIONS`, about 2x faster in 6-D). Epsilon agrees
+        with the exact path to about 1e-9; on the PyBullet mug about half of the grasps are
+        skipped.
 
     Returns
     -------
@@ -284,21 +288,23 @@ def _hull_quality(wrenches: np.ndarray, *, volume: bool = True) -> tuple[float, 
 
     The hull uses :data:`QHULL_OPTIONS`; if qhull fails on wrenches that do span 6
     dimensions (a "wide merge" topology error, about 1 in 500 mug grasps), it is retried
-    with :data:`JOGGLE_OPTIONS`. With ``volume=False`` the volume is NaN, and the hull is
-    skipped when :func:`_outside_a_projection` proves that the origin is not strictly inside.
+    with :data:`JOGGLE_OPTIONS`. With ``volume=False`` the volume is NaN, the hull is
+    skipped when :func:`_outside_a_projection` proves that the origin is not strictly inside,
+    and the options are tried the other way round (joggled first: faster).
     """
     if len(wrenches) <= _WRENCH_DIM:
         return 0.0, 0.0
     if not volume and _outside_a_projection(wrenches):
         return 0.0, math.nan
+    first, second = (QHULL_OPTIONS, JOGGLE_OPTIONS) if volume else (JOGGLE_OPTIONS, QHULL_OPTIONS)
     try:
-        hull = ConvexHull(wrenches, qhull_options=QHULL_OPTIONS)
+        hull = ConvexHull(wrenches, qhull_options=first)
     except QhullError:
         spread = np.linalg.svd(wrenches - wrenches.mean(axis=0), compute_uv=False)
         if spread[-1] <= _FLAT * spread[0]:  # the wrenches span fewer than 6 dimensions
             return 0.0, 0.0
         try:
-            hull = ConvexHull(wrenches, qhull_options=JOGGLE_OPTIONS)
+            hull = ConvexHull(wrenches, qhull_options=second)
         except QhullError:
             return 0.0, 0.0
     # equations: unit outward normal a and offset b with a.x + b <= 0 inside.

@@ -394,7 +394,7 @@ def test_skipping_the_volume_keeps_epsilon_and_success(seed):
     positions, normals = three_finger_grasp(rng, fingers=fingers, per_finger=3)
     full = ferrari_canny(positions, normals, CENTRE, RADIUS)
     fast = ferrari_canny(positions, normals, CENTRE, RADIUS, volume=False)
-    assert fast.epsilon == full.epsilon
+    assert fast.epsilon == pytest.approx(full.epsilon, abs=1e-9)
     assert fast.success == full.success
     assert np.isnan(fast.volume)
     assert fast.as_dict()["volume"] is None
@@ -447,3 +447,36 @@ def test_a_failing_exact_hull_falls_back_to_the_joggled_one(monkeypatch):
     pinch = sphere_contacts([[1, 0, 0], [-1, 0, 0]])
     flat = ferrari_canny(*pinch, CENTRE, RADIUS, QualitySettings(mu=1.0))
     assert (flat.epsilon, flat.volume) == (0.0, 0.0)
+
+
+def test_without_volume_the_joggled_hull_comes_first_and_the_exact_one_is_its_fallback(
+    monkeypatch,
+):
+    import edgeparts.sim.quality as quality
+
+    rng = np.random.default_rng(8)
+    positions, normals = three_finger_grasp(rng)
+    exact = ferrari_canny(positions, normals, CENTRE, RADIUS)
+    real = quality.ConvexHull
+    used = []
+
+    def record(points, qhull_options=None, **kwargs):
+        if np.shape(points)[1] == 6:
+            used.append(qhull_options)
+        return real(points, qhull_options=qhull_options, **kwargs)
+
+    monkeypatch.setattr(quality, "ConvexHull", record)
+    fast = ferrari_canny(positions, normals, CENTRE, RADIUS, volume=False)
+    assert used == [quality.JOGGLE_OPTIONS]
+    assert fast.epsilon == pytest.approx(exact.epsilon, abs=1e-9)
+
+    def joggle_error(points, qhull_options=None, **kwargs):
+        if qhull_options == quality.JOGGLE_OPTIONS:
+            raise quality.QhullError("QH6154 qhull precision error")
+        return record(points, qhull_options=qhull_options, **kwargs)
+
+    used.clear()
+    monkeypatch.setattr(quality, "ConvexHull", joggle_error)
+    fallback = ferrari_canny(positions, normals, CENTRE, RADIUS, volume=False)
+    assert used == [quality.QHULL_OPTIONS]
+    assert fallback.epsilon == exact.epsilon
