@@ -12,6 +12,7 @@ Everything lands in one output folder, with checkpoints, so an interrupted run r
 - ``table1.md/.csv`` (K = 1), ``table1_k{K}.md/.csv``, ``table2.md/.csv``,
   ``table3.md/.csv``, ``table3.png`` (with a reference column: grasps drawn from each
   object's own g_o, what a perfect transfer could reach);
+- ``parts.md/.csv``: the parts each fold chose and how the grasps of each fared;
 - ``experiment.json``: every parameter, seed, chosen part and count;
 - ``checkpoints/``: finished batches of grasps and parts.
 """
@@ -246,6 +247,36 @@ def _row(label: str, batch: GraspBatch) -> RateRow:
     return RateRow.from_counts(label, int(batch.success.sum()), len(batch))
 
 
+def _write_parts_table(out: Path, folds: list[dict[str, Any]]) -> None:
+    """``parts.md`` / ``parts.csv``: per fold, the chosen parts (rank, source object, radius,
+    generality) and, for the largest K evaluated, how many of the executed grasps each part
+    supplied and how many succeeded: which parts were chosen and how their grasps fared."""
+    k_max = max(int(key[1:]) for key in folds[0] if key.startswith("k") and key[1:].isdigit())
+    lines = [
+        f"# Parts chosen per fold, and the grasps each supplied (K = {k_max})",
+        "",
+        "| held out | rank | source | radius | generality | grasps | successes | rate |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    csv = ["held_out,rank,source,radius_m,generality,stderr,grasps,successes"]
+    for fold in folds:
+        run = fold[f"k{k_max}"]
+        for rank, part in enumerate(fold["parts"][:k_max]):
+            n, s = run["grasps_by_part"][rank], run["successes_by_part"][rank]
+            rate = f"{100 * s / n:.1f}%" if n else "-"
+            lines.append(
+                f"| {fold['held_out']} | {rank + 1} | {part['source']} "
+                f"| {1000 * part['radius_m']:.0f} mm "
+                f"| {part['generality']:.3f} +- {part['stderr']:.3f} | {n} | {s} | {rate} |"
+            )
+            csv.append(
+                f"{fold['held_out']},{rank + 1},{part['source']},{part['radius_m']:.6f},"
+                f"{part['generality']:.6f},{part['stderr']:.6f},{n},{s}"
+            )
+    write_text_atomic(out / "parts.md", "\n".join(lines) + "\n")
+    write_text_atomic(out / "parts.csv", "\n".join(csv) + "\n")
+
+
 def _write_table3(
     out: Path,
     planner: dict[str, RateRow],
@@ -431,6 +462,7 @@ def run_paper_sim(
         )
         own_rows[name] = _row(name, batch)
     table3 = _write_table3(out, planner_rows, transfer_rows[k_main], own_rows)
+    _write_parts_table(out, folds)
     result = {
         "schema": "edgeparts.experiment.paper-sim",
         "version": 1,

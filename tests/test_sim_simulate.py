@@ -170,7 +170,18 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
         assert 0 <= float(r["own_rate"]) <= 1
         ratio = float(r["transfer_rate"]) / float(r["planner_rate"])
         assert float(r["ratio"]) == pytest.approx(ratio, rel=1e-4)  # 6 decimals in the CSV
+    with open(out / "parts.csv", newline="") as f:
+        parts = list(csv.DictReader(f))
+    assert [(r["held_out"], r["rank"]) for r in parts] == [
+        (name, str(rank)) for name in config.objects for rank in (1, 2)
+    ]
+    assert all(r["source"] != r["held_out"] for r in parts)
     stored = json.loads((out / "experiment.json").read_text())
+    for fold in stored["folds"]:
+        mine = [r for r in parts if r["held_out"] == fold["held_out"]]
+        assert [int(r["grasps"]) for r in mine] == fold["k2"]["grasps_by_part"]
+        assert [int(r["successes"]) for r in mine] == fold["k2"]["successes_by_part"]
+    assert "| held out | rank |" in (out / "parts.md").read_text()
     assert stored["config"]["n_grasps"] == 400
     assert stored["quality"]["mu"] == 0.3
     assert len(stored["folds"]) == 3
