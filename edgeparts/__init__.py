@@ -25,6 +25,8 @@ _EXPORTS = {
     "concatenate": "density",
     "save_density": "io",
     "load_density": "io",
+    "CameraInfo": "camera",
+    "StereoRig": "camera",
     "ObjectModel": "models",
     "ObjectLibrary": "models",
     "Part": "models",
@@ -35,6 +37,7 @@ _EXPORTS = {
 }
 
 _SUBMODULES = (
+    "camera",
     "density",
     "errors",
     "geometry",
