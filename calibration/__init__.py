@@ -1,1 +1,58 @@
-"""Stereo and hand-eye calibration (``edgeparts.calibration``); built in the perception issue."""
+"""Stereo and hand-eye calibration from checkerboard images (``edgeparts.calibration``).
+
+- :mod:`~edgeparts.calibration.boards`: the board model, detection, one canonical corner order;
+- :mod:`~edgeparts.calibration.stereo`: OpenCV stereo calibration, report, rectified preview;
+- :mod:`~edgeparts.calibration.refine`: pycolmap rig bundle adjustment;
+- :mod:`~edgeparts.calibration.handeye`: hand-eye calibration (AX = XB) and its residuals;
+- :mod:`~edgeparts.calibration.synthetic`: exact rendered boards for tests and benchmarks.
+
+See ``docs/calibration.md``. Submodules load on first use.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "Checkerboard": "boards",
+    "Detector": "boards",
+    "canonical_corner_order": "boards",
+    "detect_corners": "boards",
+    "refine_corners": "boards",
+    "StageResult": "stereo",
+    "StereoCalibration": "stereo",
+    "calibrate_stereo": "stereo",
+    "detect_pair": "stereo",
+    "match_pair_orders": "stereo",
+    "rectified_preview": "stereo",
+    "stereo_report": "stereo",
+    "RigRefinement": "refine",
+    "refine_stereo_rig": "refine",
+    "HandEyeCalibration": "handeye",
+    "HandEyeMethod": "handeye",
+    "HandEyeSetup": "handeye",
+    "RobotPoses": "handeye",
+    "board_poses": "handeye",
+    "calibrate_hand_eye": "handeye",
+    "hand_eye_report": "handeye",
+    "read_robot_poses": "handeye",
+    "random_board_poses": "synthetic",
+    "render_board": "synthetic",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        msg = f"module {__name__!r} has no attribute {name!r}"
+        raise AttributeError(msg)
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])

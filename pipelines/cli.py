@@ -16,7 +16,17 @@ from edgeparts.errors import EdgepartsError
 __all__ = ["main"]
 
 # Subcommands, in the order --help lists them.
-COMMANDS = ("demo", "generate", "simulate", "learn", "transfer", "experiment", "info", "export")
+COMMANDS = (
+    "demo",
+    "generate",
+    "calibrate",
+    "simulate",
+    "learn",
+    "transfer",
+    "experiment",
+    "info",
+    "export",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

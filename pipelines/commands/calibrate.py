@@ -1,0 +1,365 @@
+"""Calibrate a stereo pair or a hand-eye transform from checkerboard images.
+
+stereo: pairs the --left and --right images by sorted file name (the two globs must match
+as many files), finds the board (--board COLSxROWS counts INNER corners, as ROS
+camera_calibration does; --square in metres) in both images of each pair, calibrates each
+camera and the pair with OpenCV, refines the rig by pycolmap bundle adjustment (kept only
+if not worse) and writes OUT/left.yaml and OUT/right.yaml (ROS camera_info, with the
+rectification R and P), OUT/report.json and OUT/rectified_preview.png. Reading stereo pairs
+from a bag comes with bag reading.
+
+hand-eye: --poses is a CSV file with a header: a column `image` (image file name) or
+`stamp_ns` (int nanoseconds; image files are then named <stamp_ns>.png), then x y z (metres)
+and qw qx qy qz of gripper2base, the gripper pose in the robot's base frame. Board poses come
+from solvePnP with --camera-info; writes OUT/hand_eye.json with camera2gripper
+(--eye-in-hand, default) or camera2base (--eye-to-hand).
+
+Outputs are written only when everything succeeded.
+
+Examples:
+  edgeparts calibrate stereo --left 'calib/left*.png' --right 'calib/right*.png' \\
+      --board 9x6 --square 0.03 -o calib_out/
+  edgeparts calibrate hand-eye --poses poses.csv --images 'he/*.png' \\
+      --camera-info calib_out/left.yaml --board 9x6 --square 0.03 -o he_out/ --method park
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import glob
+import json
+import os
+import shutil
+import sys
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from edgeparts.camera import read_camera_info, write_camera_info
+from edgeparts.errors import FileFormatError, InputError
+from edgeparts.geometry import check_scalar
+
+NAME = "calibrate"
+HELP = "calibrate a stereo pair or a hand-eye transform from checkerboard images"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register ``edgeparts calibrate stereo`` and ``edgeparts calibrate hand-eye``."""
+    from edgeparts.calibration import Detector, HandEyeMethod
+
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    fmt = argparse.RawDescriptionHelpFormatter
+    st = sub.add_parser(
+        "stereo", help="stereo calibration", description=__doc__, formatter_class=fmt
+    )
+    st.add_argument("--left", required=True, metavar="GLOB", help="left images, e.g. 'd/left*.png'")
+    st.add_argument("--right", required=True, metavar="GLOB", help="right images (same count)")
+    he = sub.add_parser(
+        "hand-eye", help="hand-eye calibration", description=__doc__, formatter_class=fmt
+    )
+    he.add_argument(
+        "--poses", required=True, type=Path, help="CSV: image|stamp_ns,x,y,z,qw,qx,qy,qz"
+    )
+    he.add_argument("--images", required=True, metavar="GLOB", help="board images")
+    he.add_argument("--camera-info", required=True, type=Path, help="ROS camera_info YAML")
+    side = he.add_mutually_exclusive_group()
+    side.add_argument("--eye-in-hand", dest="setup", action="store_const", const="eye-in-hand",
+                      help="camera on the gripper: estimate camera2gripper (default)")  # fmt: skip
+    side.add_argument("--eye-to-hand", dest="setup", action="store_const", const="eye-to-hand",
+                      help="fixed camera, board on the gripper: estimate camera2base")  # fmt: skip
+    he.set_defaults(setup="eye-in-hand")
+    he.add_argument("--method", choices=[m.value for m in HandEyeMethod], default="tsai",
+                    help="cv2.calibrateHandEye solver (default tsai)")  # fmt: skip
+    he.add_argument("--min-poses", type=int, default=5, help="views needed (default 5, >= 3)")
+    for p in (st, he):
+        p.add_argument(
+            "--board", required=True, metavar="COLSxROWS", help="inner corners, e.g. 9x6"
+        )
+        p.add_argument("--square", required=True, type=float, metavar="METRES", help="square size")
+        p.add_argument(
+            "-o", "--output", required=True, type=Path, metavar="OUT", help="output folder"
+        )
+        p.add_argument("--detector", choices=[d.value for d in Detector], default="auto",
+                       help="corner detector (default auto: classic, then sb)")  # fmt: skip
+    st.add_argument("--min-pairs", type=int, default=10, help="pairs needed (default 10, >= 3)")
+    st.add_argument("--k3", action="store_true", help="also estimate k3 (default k3 = 0, as ROS)")
+    st.add_argument("--no-refine", action="store_true", help="skip the pycolmap refinement")
+    st.add_argument("--max-pair-rms", type=float, default=1.0, metavar="PX",
+                    help="drop pairs above this reprojection RMS (default 1.0)")  # fmt: skip
+    st.add_argument("--alpha", type=float, default=-1.0,
+                    help="stereoRectify free scaling: -1 (default), 0..1")  # fmt: skip
+
+
+def _glob(pattern: str, option: str) -> list[str]:
+    paths = sorted(glob.glob(os.path.expanduser(pattern)))
+    paths = [p for p in paths if os.path.isfile(p)]
+    if not paths:
+        msg = f"No image files match {option} {pattern!r}."
+        raise InputError(msg)
+    return paths
+
+
+def _read_image(path: str) -> np.ndarray:
+    image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    if image is None:
+        msg = f"Cannot read image {path}: not a file OpenCV can decode."
+        raise FileFormatError(msg)
+    return image
+
+
+def _check_output(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        msg = f"Expected -o to be a folder, got the existing file {out}."
+        raise InputError(msg)
+    if not out.parent.is_dir():
+        msg = f"Cannot write {out}: folder {out.parent} does not exist."
+        raise InputError(msg)
+
+
+def _write_outputs(out: Path, writers: dict[str, Callable[[Path], object]]) -> list[Path]:
+    """Write every file into a fresh sibling folder, then move it into place as a whole."""
+    temporary = out.parent / f".{out.name}.{uuid.uuid4().hex[:12]}.tmp"
+    try:
+        temporary.mkdir()
+        for name, write in writers.items():
+            write(temporary / name)
+        if not out.exists():
+            os.rename(temporary, out)
+        else:
+            for name in writers:
+                os.replace(temporary / name, out / name)
+            temporary.rmdir()
+    except OSError as err:
+        msg = f"Cannot write {out}: {err.strerror or err}."
+        raise InputError(msg) from err
+    finally:
+        if temporary.exists():
+            shutil.rmtree(temporary, ignore_errors=True)
+    return [out / name for name in writers]
+
+
+def _bytes_writer(data: bytes) -> Callable[[Path], object]:
+    return lambda path: path.write_bytes(data)
+
+
+def _json_writer(obj: Any) -> Callable[[Path], object]:
+    return _bytes_writer((json.dumps(obj, indent=2) + "\n").encode("utf-8"))
+
+
+@contextlib.contextmanager
+def _progress(total: int, desc: str) -> Iterator[Callable[[], None]]:
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="image", file=sys.stderr, disable=None)
+    try:
+        yield lambda: bar.update(1)
+    finally:
+        bar.close()
+
+
+def _board(args: argparse.Namespace):
+    from edgeparts.calibration import Checkerboard
+
+    square = check_scalar("--square", args.square, "metres")
+    return Checkerboard.parse(args.board, square)
+
+
+def _run_stereo(args: argparse.Namespace) -> int:
+    from edgeparts.calibration import calibrate_stereo, detect_pair, match_pair_orders
+    from edgeparts.calibration.stereo import rectified_preview, stereo_report
+
+    board = _board(args)
+    if args.min_pairs < 3:
+        msg = f"Expected --min-pairs >= 3, got {args.min_pairs}."
+        raise InputError(msg)
+    check_scalar("--max-pair-rms", args.max_pair_rms, "pixels")
+    _check_output(args.output)
+    lefts, rights = _glob(args.left, "--left"), _glob(args.right, "--right")
+    if len(lefts) != len(rights):
+        msg = (
+            f"Expected as many --right as --left images (pairs are formed by sorted file name), "
+            f"got {len(lefts)} left and {len(rights)} right."
+        )
+        raise InputError(msg)
+    size: tuple[int, int] | None = None
+    found: list[tuple[int, np.ndarray, np.ndarray]] = []
+    rejected: list[dict[str, str]] = []
+    with _progress(len(lefts), "stereo pairs") as step:
+        for k, (lp, rp) in enumerate(zip(lefts, rights, strict=True)):
+            left, right = _read_image(lp), _read_image(rp)
+            sizes = {(im.shape[1], im.shape[0]) for im in (left, right)}
+            if size is not None:
+                sizes.add(size)
+            if len(sizes) != 1:
+                got = (
+                    f"{left.shape[1]}x{left.shape[0]} ({lp}) and "
+                    f"{right.shape[1]}x{right.shape[0]} ({rp})"
+                )
+                msg = f"Expected every left and right image to have one size, got {got}" + (
+                    f" after {size[0]}x{size[1]}." if size is not None else "."
+                )
+                raise InputError(msg)
+            size = sizes.pop()
+            cl, cr = detect_pair(left, right, board, detector=args.detector)
+            if cl is None or cr is None:
+                where = (
+                    "both images"
+                    if cl is None and cr is None
+                    else ("left" if cl is None else "right") + " image"
+                )
+                rejected.append(
+                    {"left": lp, "right": rp, "reason": f"board not found in the {where}"}
+                )
+            else:
+                found.append((k, cl, cr))
+            step()
+    if len(found) < args.min_pairs:
+        msg = (
+            f"Expected the {board.cols}x{board.rows} board in both images of at least "
+            f"--min-pairs {args.min_pairs} pairs, found it in {len(found)} of {len(lefts)}."
+        )
+        raise InputError(msg)
+    if size is None:  # pragma: no cover - --min-pairs >= 3 pairs were read
+        msg = "Expected at least one stereo pair, got none."
+        raise InputError(msg)
+    L = np.stack([f[1] for f in found])
+    R, flipped, errors = match_pair_orders(L, np.stack([f[2] for f in found]))
+    consistent = ~(errors > 2.0)
+    for i in np.flatnonzero(~consistent):
+        k = found[i][0]
+        reason = f"left and right corners are not epipolar-consistent ({errors[i]:.2f} px)"
+        rejected.append({"left": lefts[k], "right": rights[k], "reason": reason})
+    index = [f[0] for f, ok in zip(found, consistent, strict=True) if ok]
+    if len(index) < args.min_pairs:
+        msg = (
+            f"Expected at least --min-pairs {args.min_pairs} epipolar-consistent pairs, got "
+            f"{len(index)} of {len(lefts)}."
+        )
+        raise InputError(msg)
+    calibration = calibrate_stereo(
+        board, L[consistent], R[consistent], size, fix_k3=not args.k3, refine=not args.no_refine,
+        max_pair_rms=args.max_pair_rms, min_pairs=args.min_pairs, alpha=args.alpha,
+    )  # fmt: skip
+    parameters = {
+        "left": args.left, "right": args.right, "board": args.board, "square_m": args.square,
+        "min_pairs": args.min_pairs, "detector": args.detector, "k3": args.k3,
+        "refine": not args.no_refine, "max_pair_rms_px": args.max_pair_rms, "alpha": args.alpha,
+    }  # fmt: skip
+    report = stereo_report(
+        calibration, board, left_names=[lefts[k] for k in index],
+        right_names=[rights[k] for k in index], rejected=rejected,
+        reversed_right=list(flipped[consistent]), parameters=parameters,
+    )  # fmt: skip
+    first = index[int(calibration.pairs[0])]
+    preview = rectified_preview(
+        calibration.rig, _read_image(lefts[first]), _read_image(rights[first])
+    )
+    ok, png = cv2.imencode(".png", preview)
+    if not ok:  # pragma: no cover - encoding a uint8 BGR image does not fail
+        msg = "Cannot encode the rectified preview as PNG."
+        raise InputError(msg)
+    rig = calibration.rig
+    written = _write_outputs(
+        args.output,
+        {
+            "left.yaml": lambda p: write_camera_info(p, rig.left),
+            "right.yaml": lambda p: write_camera_info(p, rig.right),
+            "report.json": _json_writer(report),
+            "rectified_preview.png": _bytes_writer(png.tobytes()),
+        },
+    )
+    before, final = calibration.before_refinement, calibration.final
+    print(
+        f"edgeparts calibrate stereo: {report['pairs_used']} of {len(lefts)} pairs; RMS left "
+        f"{final.rms_left:.4f} px, right {final.rms_right:.4f} px, stereo "
+        f"{final.rms_stereo:.4f} px; "
+        f"baseline {1e3 * rig.baseline:.3f} mm"
+    )
+    if calibration.refinement is not None:
+        kept = "kept" if calibration.refinement_kept else "not kept (worse)"
+        after = calibration.stages["pycolmap"].rms_stereo
+        print(f"pycolmap refinement {kept}: stereo RMS {before.rms_stereo:.4f} -> {after:.4f} px")
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def _run_hand_eye(args: argparse.Namespace) -> int:
+    from edgeparts.calibration import board_poses, calibrate_hand_eye, detect_corners
+    from edgeparts.calibration.handeye import hand_eye_report, read_robot_poses
+
+    board = _board(args)
+    if args.min_poses < 3:
+        msg = f"Expected --min-poses >= 3, got {args.min_poses}."
+        raise InputError(msg)
+    _check_output(args.output)
+    warnings = []
+    if board.symmetric:
+        warnings.append(
+            f"a {args.board} board looks the same turned by 180 degrees (cols + rows is even): "
+            "its frame may flip between views; prefer a board with cols + rows odd"
+        )
+        print(f"edgeparts calibrate hand-eye: warning: {warnings[-1]}", file=sys.stderr)
+    camera = read_camera_info(args.camera_info)
+    poses = read_robot_poses(args.poses)
+    images = _glob(args.images, "--images")
+    rejected: list[dict[str, str]] = []
+    views: list[tuple[int, str, np.ndarray]] = []
+    with _progress(len(images), "hand-eye images") as step:
+        for path in images:
+            row = poses.index(path)
+            if row is None:
+                rejected.append({"image": path, "reason": f"no robot pose for it in {args.poses}"})
+                step()
+                continue
+            image = camera.check_image(_read_image(path), name=f"image {path}")
+            corners = detect_corners(image, board, detector=args.detector)
+            if corners is None:
+                rejected.append({"image": path, "reason": "board not found"})
+            else:
+                views.append((row, path, corners))
+            step()
+    if len(views) < args.min_poses:
+        msg = (
+            f"Expected the board in at least --min-poses {args.min_poses} images with a robot "
+            f"pose, found {len(views)} of {len(images)}."
+        )
+        raise InputError(msg)
+    views.sort(key=lambda v: v[0])  # the robot's order (rows of --poses)
+    board2camera, pnp_rms = board_poses(np.stack([v[2] for v in views]), board, camera)
+    gripper2base = poses.gripper2base[[v[0] for v in views]]
+    result = calibrate_hand_eye(gripper2base, board2camera, setup=args.setup, method=args.method)
+    parameters = {
+        "poses": str(args.poses), "images": args.images, "camera_info": str(args.camera_info),
+        "board": args.board, "square_m": args.square, "setup": args.setup,
+        "method": args.method, "detector": args.detector, "min_poses": args.min_poses,
+    }  # fmt: skip
+    report = hand_eye_report(
+        result, [v[1] for v in views], pnp_rms=list(pnp_rms), rejected=rejected, board=board,
+        parameters=parameters,
+    )  # fmt: skip
+    report["warnings"] = warnings
+    written = _write_outputs(args.output, {"hand_eye.json": _json_writer(report)})
+    res = report["residuals"]
+    t = result.transform[:3, 3]
+    print(
+        f"edgeparts calibrate hand-eye: {len(views)} of {len(images)} images, {args.setup}, "
+        f"{args.method}; {result.transform_name} translation [{t[0]:.4f}, {t[1]:.4f}, "
+        f"{t[2]:.4f}] m; AX=XB RMS {res['ax_xb']['rotation_deg']['rms']:.3f} deg, "
+        f"{res['ax_xb']['translation_mm']['rms']:.3f} mm"
+    )
+    for out in written:
+        print(f"wrote {out}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the chosen calibration and write its outputs."""
+    if args.action == "stereo":
+        return _run_stereo(args)
+    return _run_hand_eye(args)

@@ -1,0 +1,310 @@
+"""edgeparts.calibration.stereo and refine, and ``edgeparts calibrate stereo``, on rendered
+checkerboards with known intrinsics and baseline (640 x 480, fx 600, baseline 90 mm)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from edgeparts.calibration import (
+    Checkerboard,
+    calibrate_stereo,
+    detect_corners,
+    detect_pair,
+    match_pair_orders,
+    random_board_poses,
+    refine_stereo_rig,
+    render_board,
+)
+from edgeparts.calibration.stereo import rectified_preview, reprojection_errors
+from edgeparts.camera import CameraInfo, StereoRig, read_camera_info
+from edgeparts.errors import InputError
+from edgeparts.pipelines.commands import calibrate as command
+
+KL = np.array([[600.0, 0.0, 322.0], [0.0, 601.0, 238.0], [0.0, 0.0, 1.0]])
+DL = np.array([-0.1, 0.05, 0.001, -0.0005, 0.0])
+KR = np.array([[598.0, 0.0, 318.0], [0.0, 599.0, 242.0], [0.0, 0.0, 1.0]])
+DR = np.array([-0.09, 0.04, -0.0008, 0.0004, 0.0])
+LEFT, RIGHT = CameraInfo(640, 480, KL, DL), CameraInfo(640, 480, KR, DR)
+LEFT2RIGHT = np.eye(4)
+LEFT2RIGHT[:3, :3] = cv2.Rodrigues(np.array([0.002, -0.01, 0.003]))[0]
+LEFT2RIGHT[:3, 3] = [-0.09, 0.0005, 0.001]
+BASELINE = float(np.linalg.norm(LEFT2RIGHT[:3, 3]))
+BOARD = Checkerboard(9, 6, 0.03)
+N_PAIRS = 12
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    rng = np.random.default_rng(0)
+    poses = random_board_poses(N_PAIRS, rng, BOARD, [LEFT, RIGHT], [np.eye(4), LEFT2RIGHT])
+    left = render_board(LEFT, BOARD, poses)
+    right = render_board(RIGHT, BOARD, LEFT2RIGHT @ poses)
+    folder = tmp_path_factory.mktemp("pairs")
+    for k in range(N_PAIRS):
+        cv2.imwrite(str(folder / f"left_{k:02d}.png"), left[k])
+        cv2.imwrite(str(folder / f"right_{k:02d}.png"), right[k])
+    L = np.stack([detect_corners(im, BOARD) for im in left])
+    R = np.stack([detect_corners(im, BOARD) for im in right])
+    return {"poses": poses, "left": left, "right": right, "folder": folder, "L": L, "R": R}
+
+
+@pytest.fixture(scope="module")
+def calibration(dataset):
+    return calibrate_stereo(BOARD, dataset["L"], dataset["R"], (640, 480))
+
+
+def test_recovers_intrinsics_and_baseline(calibration):
+    final = calibration.final
+    for K_est, K_true in ((final.left_K, KL), (final.right_K, KR)):
+        assert abs(K_est[0, 0] / K_true[0, 0] - 1) < 1e-3
+        assert abs(K_est[1, 1] / K_true[1, 1] - 1) < 1e-3
+        assert abs(K_est[0, 2] - K_true[0, 2]) < 0.5
+        assert abs(K_est[1, 2] - K_true[1, 2]) < 0.5
+    np.testing.assert_allclose(final.left_D[:2], DL[:2], atol=5e-3)
+    assert abs(calibration.baseline - BASELINE) < 5e-5  # 0.05 mm
+    assert abs(final.baseline - BASELINE) < 5e-5
+    R_err = cv2.Rodrigues(final.left2right[:3, :3] @ LEFT2RIGHT[:3, :3].T)[0]
+    assert np.linalg.norm(R_err) < 5e-4  # radians; about y it trades off with the right cx
+    assert calibration.rms_stereo < 0.15
+    assert calibration.rms_left < 0.15
+    assert calibration.rms_right < 0.15
+    assert len(calibration.pairs) == N_PAIRS
+    assert calibration.rejected == []
+
+
+def test_refinement_is_never_worse(calibration):
+    assert set(calibration.stages) == {"opencv_fixed", "opencv_joint", "pycolmap"}
+    before = calibration.before_refinement
+    after = calibration.stages["pycolmap"]
+    assert calibration.refinement is not None
+    assert calibration.refinement.converged
+    assert calibration.final.rms_stereo <= before.rms_stereo
+    assert calibration.refinement_kept == (after.rms_stereo <= before.rms_stereo)
+    assert before.rms_stereo <= calibration.stages["opencv_fixed"].rms_stereo
+
+
+def test_pycolmap_refinement_recovers_from_a_perturbed_start(dataset):
+    # Start far from the optimum: intrinsics off by 1 %, baseline by 2 mm, poses moved.
+    L, R = dataset["L"], dataset["R"]
+    start_l2r = LEFT2RIGHT.copy()
+    start_l2r[0, 3] -= 0.002
+    poses = dataset["poses"].copy()
+    poses[:, :3, 3] += 0.003
+    D0 = np.zeros(5)
+    args = (BOARD, L, R, KL * [[1.01], [1.01], [1]], D0, KR * [[0.99], [0.99], [1]], D0)
+    start = reprojection_errors(*args, start_l2r, poses)
+    result = refine_stereo_rig(*args, start_l2r, poses, (640, 480))
+    el, er = reprojection_errors(
+        BOARD, L, R, result.left_K, result.left_D, result.right_K, result.right_D,
+        result.left2right, result.board2left,
+    )  # fmt: skip
+    assert np.sqrt((np.concatenate([el, er]) ** 2).mean()) < 0.05
+    assert np.sqrt((np.concatenate(start) ** 2).mean()) > 5.0
+    assert result.converged
+    assert result.final_cost < result.initial_cost
+    assert abs(np.linalg.norm(result.left2right[:3, 3]) - BASELINE) < 5e-5
+    np.testing.assert_allclose(result.left_D[:2], DL[:2], atol=5e-3)
+
+
+def test_refinement_with_k3_holds_the_distortion(dataset):
+    D = DL.copy()
+    D[4] = 0.01
+    result = refine_stereo_rig(
+        BOARD, dataset["L"], dataset["R"], KL, D, KR, DR, LEFT2RIGHT, dataset["poses"],
+        (640, 480), fix_k3=False,
+    )  # fmt: skip
+    np.testing.assert_array_equal(result.left_D, D)
+    assert not result.distortion_refined
+    with pytest.raises(InputError, match="k3 = 0"):
+        refine_stereo_rig(
+            BOARD, dataset["L"], dataset["R"], KL, D, KR, DR, LEFT2RIGHT, dataset["poses"],
+            (640, 480),
+        )  # fmt: skip
+
+
+def test_reversed_right_order_is_fixed_by_the_epipolar_check(dataset):
+    L, R = dataset["L"], dataset["R"].copy()
+    R[3] = R[3][::-1]
+    R[7] = R[7][::-1]
+    fixed, flipped, errors = match_pair_orders(L, R)
+    np.testing.assert_array_equal(np.flatnonzero(flipped), [3, 7])
+    np.testing.assert_allclose(fixed, dataset["R"])
+    assert errors.max() < 0.1
+    calibration = calibrate_stereo(BOARD, L, fixed, (640, 480))
+    assert abs(calibration.baseline - BASELINE) < 5e-5
+
+
+def test_the_rectified_rig_puts_matching_corners_on_one_row(calibration, dataset):
+    rig = calibration.rig
+    pair = rig.rectify(dataset["left"][0], dataset["right"][0])
+    left, right = detect_pair(pair.left, pair.right, BOARD)
+    assert left is not None
+    assert right is not None
+    assert np.abs(left[:, 1] - right[:, 1]).max() < 0.05
+    assert (left[:, 0] > right[:, 0]).all()  # positive disparity
+    preview = rectified_preview(rig, dataset["left"][0], dataset["right"][0])
+    assert preview.shape == (480, 1280, 3)
+    assert preview.dtype == np.uint8
+
+
+def test_swapped_cameras_and_too_few_pairs_are_errors(dataset):
+    with pytest.raises(InputError, match="swap the left and right"):
+        calibrate_stereo(BOARD, dataset["R"], dataset["L"], (640, 480))
+    with pytest.raises(InputError, match="at least 3 pairs"):
+        calibrate_stereo(BOARD, dataset["L"][:2], dataset["R"][:2], (640, 480))
+    with pytest.raises(InputError, match="shape"):
+        calibrate_stereo(BOARD, dataset["L"], dataset["R"][:, :10], (640, 480))
+
+
+def test_outlier_pairs_are_dropped(dataset):
+    R = dataset["R"].copy()
+    R[5] += np.random.default_rng(1).normal(0, 3.0, R[5].shape)
+    calibration = calibrate_stereo(BOARD, dataset["L"], R, (640, 480), max_pair_rms=1.0)
+    assert [k for k, _ in calibration.rejected] == [5]
+    assert "reprojection RMS" in calibration.rejected[0][1]
+    assert 5 not in calibration.pairs
+    assert abs(calibration.baseline - BASELINE) < 5e-5
+
+
+# ----------------------------------------------------------------------------- the command
+
+
+def parse(argv):
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def stereo_argv(folder, out, *extra, left="left*.png", right="right*.png"):
+    return [
+        "stereo", "--left", str(folder / left), "--right", str(folder / right),
+        "--board", "9x6", "--square", "0.03", "-o", str(out), *extra,
+    ]  # fmt: skip
+
+
+def test_command_writes_camera_info_report_and_preview(dataset, tmp_path, capsys):
+    out = tmp_path / "calib"
+    assert command.run(parse(stereo_argv(dataset["folder"], out))) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "left.yaml", "rectified_preview.png", "report.json", "right.yaml",
+    ]  # fmt: skip
+    report = json.loads((out / "report.json").read_text())
+    left, right = read_camera_info(out / "left.yaml"), read_camera_info(out / "right.yaml")
+    rig = StereoRig(left, right)
+    assert rig.baseline == pytest.approx(report["baseline_m"], abs=1e-12)
+    assert abs(report["baseline_m"] - BASELINE) < 5e-5
+    assert right.P[0, 3] == pytest.approx(-right.P[0, 0] * report["baseline_m"])
+    assert left.name == "left"
+    assert right.name == "right"
+    np.testing.assert_allclose(left.K, KL, rtol=1e-3, atol=0.5)
+    for key in ("rms_left_px", "rms_right_px", "rms_stereo_px"):
+        assert 0 < report[key] < 0.15
+    assert report["pairs_used"] == N_PAIRS
+    assert report["pairs_rejected"] == []
+    assert len(report["per_image"]) == N_PAIRS
+    assert set(report["per_image"][0]) == {"left", "right", "rms_left_px", "rms_right_px"}
+    assert report["per_image"][0]["left"].endswith("left_00.png")
+    refinement = report["refinement"]
+    assert refinement["after"]["rms_stereo_px"] <= refinement["before"]["rms_stereo_px"] + 1e-12
+    assert report["board"] == {"cols": 9, "rows": 6, "square_m": 0.03, "inner_corners": "9x6"}
+    assert report["parameters"]["min_pairs"] == 10
+    assert cv2.imread(str(out / "rectified_preview.png")).shape == (480, 1280, 3)
+    assert "baseline" in capsys.readouterr().out
+
+
+def test_command_records_rejected_pairs(dataset, tmp_path):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for k in range(N_PAIRS):
+        for side in ("left", "right"):
+            image = dataset[side][k]
+            if k == 4 and side == "right":
+                image = np.full_like(image, 120)  # no board
+            cv2.imwrite(str(folder / f"{side}_{k:02d}.png"), image)
+    out = tmp_path / "out"
+    # classic only: sb's exhaustive search on the blank image would take seconds.
+    assert command.run(parse(stereo_argv(folder, out, "--detector", "classic"))) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["pairs_used"] == N_PAIRS - 1
+    assert report["pairs_total"] == N_PAIRS
+    (rejected,) = report["pairs_rejected"]
+    assert rejected["right"].endswith("right_04.png")
+    assert rejected["reason"] == "board not found in the right image"
+
+
+@pytest.fixture
+def bad_inputs(dataset, tmp_path):
+    folder = tmp_path / "bad"
+    folder.mkdir()
+    for k in range(3):
+        cv2.imwrite(str(folder / f"left_{k}.png"), dataset["left"][k])
+        cv2.imwrite(str(folder / f"right_{k}.png"), dataset["right"][k])
+    (folder / "broken_left.png").write_bytes(b"not a png")
+    cv2.imwrite(str(folder / "small_left.png"), dataset["left"][0])
+    cv2.imwrite(str(folder / "small_right.png"), cv2.resize(dataset["right"][0], (320, 240)))
+    return folder
+
+
+@pytest.mark.parametrize(
+    ("case", "match"),
+    [
+        ({"extra": ("--min-pairs", "4")}, r"at least --min-pairs 4 pairs, found it in 3 of 3"),
+        (
+            {"board": "8x5", "extra": ("--min-pairs", "3", "--detector", "classic")},
+            r"8x5 board in both images .* found it in 0 of 3",
+        ),
+        ({"square": "0"}, r"--square to be a finite number > 0"),
+        ({"square": "-0.03"}, r"--square to be a finite number > 0"),
+        ({"board": "9by6"}, r"COLSxROWS"),
+        ({"left": "nothing*.png"}, r"No image files match --left"),
+        ({"right": "right_[01].png"}, r"as many --right as --left images .* 3 left and 2 right"),
+        ({"left": "broken_left.png", "right": "right_0.png"}, r"Cannot read image .*broken_left"),
+        ({"left": "small_left.png", "right": "small_right.png"}, r"one size, got 640x480"),
+        ({"extra": ("--min-pairs", "2")}, r"--min-pairs >= 3"),
+    ],
+)
+def test_command_bad_inputs_are_one_line_errors_and_write_nothing(
+    bad_inputs, tmp_path, case, match
+):
+    out = tmp_path / "never"
+    argv = stereo_argv(
+        bad_inputs, out, *case.get("extra", ("--min-pairs", "3")),
+        left=case.get("left", "left_*.png"), right=case.get("right", "right_*.png"),
+    )  # fmt: skip
+    argv[argv.index("--board") + 1] = case.get("board", "9x6")
+    argv[argv.index("--square") + 1] = case.get("square", "0.03")
+    with pytest.raises(InputError, match=match) as info:
+        command.run(parse(argv))
+    assert "\n" not in str(info.value)
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad"]  # no temporary folder left
+
+
+def test_command_three_good_pairs_with_min_pairs_3_succeed(bad_inputs, tmp_path):
+    out = tmp_path / "ok"
+    argv = stereo_argv(bad_inputs, out, "--min-pairs", "3", left="left_*.png", right="right_*.png")
+    assert command.run(parse(argv)) == 0
+    assert (out / "report.json").is_file()
+    # A second run into the existing folder replaces the files.
+    assert command.run(parse([*argv, "--no-refine"])) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["refinement"]["ran"] is False
+    assert report["final_stage"].startswith("opencv")
+
+
+def test_main_reports_errors_in_one_line(bad_inputs, tmp_path, capsys, monkeypatch):
+    from edgeparts.pipelines import cli
+
+    if "calibrate" not in cli.COMMANDS:  # until the lead registers it in pipelines/cli.py
+        monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, "calibrate"))
+    argv = ["calibrate", *stereo_argv(bad_inputs, tmp_path / "x")]
+    argv[argv.index("--square") + 1] = "0"
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "edgeparts calibrate: error: Expected --square" in err
+    assert not (tmp_path / "x").exists()
