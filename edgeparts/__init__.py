@@ -39,6 +39,8 @@ _EXPORTS = {
 _SUBMODULES = (
     "camera",
     "density",
+    "edges",
+    "edges2d",
     "errors",
     "geometry",
     "io",

@@ -20,6 +20,7 @@ COMMANDS = (
     "demo",
     "generate",
     "calibrate",
+    "edges",
     "simulate",
     "learn",
     "transfer",

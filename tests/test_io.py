@@ -833,3 +833,14 @@ def test_read_ply_bad_files(tmp_path, data, match):
     path.write_bytes(data)
     with pytest.raises(FileFormatError, match=match):
         io.read_ply(path)
+
+
+def test_write_bytes_atomic_writes_whole_files_or_nothing(tmp_path):
+    from edgeparts.io.files import write_bytes_atomic
+
+    target = tmp_path / "preview.png"
+    assert write_bytes_atomic(target, b"\x89PNG data") == target
+    assert target.read_bytes() == b"\x89PNG data"
+    with pytest.raises(InputError, match="Cannot write"):
+        write_bytes_atomic(tmp_path / "missing" / "x.png", b"data")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["preview.png"]

@@ -32,7 +32,14 @@ import numpy as np
 
 from edgeparts.errors import FileFormatError, InputError
 
-__all__ = ["check_npz_array", "read_header", "read_npz", "write_npz_atomic", "write_text_atomic"]
+__all__ = [
+    "check_npz_array",
+    "read_header",
+    "read_npz",
+    "write_bytes_atomic",
+    "write_npz_atomic",
+    "write_text_atomic",
+]
 
 _HEADER_KEY = "header"
 # np.savez takes these names itself, so arrays cannot be called so.
@@ -74,6 +81,22 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
     """
     try:
         return _write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
+    except OSError as err:
+        msg = f"Cannot write {os.fspath(path)}: {err.strerror or err}."
+        raise InputError(msg) from err
+
+
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` (e.g. an encoded PNG) to ``path`` atomically (temporary file, fsync,
+    rename).
+
+    Raises
+    ------
+    InputError
+        If the file cannot be written; no partial file is left behind.
+    """
+    try:
+        return _write_atomic(path, lambda fh: fh.write(data))
     except OSError as err:
         msg = f"Cannot write {os.fspath(path)}: {err.strerror or err}."
         raise InputError(msg) from err

@@ -1,0 +1,269 @@
+"""Stereo edge benchmark: accuracy and speed of edgeparts.edges on rendered scenes, one core.
+
+Scenes come from :mod:`edgeparts.sim.render` (PyBullet TinyRenderer, textured meshes,
+anti-aliased by ``--supersample`` x ``--supersample`` rendering, exact ground truth): a
+640x480 pinhole rig with fx = 650 px and a 90 mm baseline, the target about 0.45 m away.
+
+Cases (``--views`` views each, view i seeded from ``--seed``, the case and i):
+
+- ``board``: the planar textured board from a random direction within 25 deg of its normal,
+  rolled randomly about the optical axis (texture edges at random image angles);
+- ``board-aligned``: the board nearly frontal with its sides along the image axes (no roll):
+  most edges are exactly vertical or horizontal, where the renderer's supersampling
+  quantises their positions to 1/(2 s) px; reported as the hard case it is;
+- ``board-verged``: the board seen by a rig whose cameras are toed in by 2 deg each: raw
+  images, rectified by the rig built with ``StereoRig.from_calibration`` from the known K and
+  left2right (rectification is included in the timing);
+- ``mug``, ``goblet``: textured generated objects from a random azimuth, 20-50 deg above
+  the horizon.
+
+Per primitive, the error is the distance and axial angle to the nearest ground-truth edge
+(:func:`edgeparts.sim.render.edge_ground_truth`; texture and crease edges). A primitive is a
+ground-truth *silhouette* if the rendered depth jumps (background, or > 1 cm) between 3 px
+either side of it across the edge and no true edge lies within 1 mm of it. Medians are over
+all board primitives; for objects over the primitives that are neither flagged occluding nor
+silhouettes (``eval``), which is what the targets refer to: board <= 0.06 mm and <= 1.6 deg,
+objects <= 0.25 mm and <= 4 deg, <= 20 ms per pair. Outliers are primitives > 5 mm from
+any true edge (all primitives / the eval set). The time is the median wall time of
+``stereo_edges`` (rectification, both detections, matching, triangulation) over
+``--repeats`` runs per view, single thread, after a warm-up that loads the compiled code,
+and its CPU time (less sensitive to other jobs on the machine); the table gives the median
+over the views.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Single thread, set before numpy / numba / OpenCV are imported.
+for _var in (
+    "NUMBA_NUM_THREADS",
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from edgeparts.camera import StereoRig  # noqa: E402
+from edgeparts.edges import StereoEdges, stereo_edges  # noqa: E402
+from edgeparts.sim import render  # noqa: E402
+
+CASES = ("board", "board-aligned", "board-verged", "mug", "goblet")
+DISTANCE = 0.45
+OUTLIER = 5e-3
+
+
+@dataclass
+class ViewResult:
+    """Measurements of one stereo pair."""
+
+    left: int
+    right: int
+    matches: int
+    flagged: int
+    silhouettes: int
+    flagged_silhouettes: int
+    outliers_all: int
+    evaluated: int
+    outliers_eval: int
+    distance: np.ndarray  # metres, eval set
+    angle: np.ndarray  # radians, eval set
+    ms: float  # wall clock
+    cpu_ms: float  # process CPU time
+
+
+def _rig(cam: render.StereoRender) -> StereoRig:
+    return StereoRig.from_calibration(
+        cam.K, np.zeros(5), cam.K, np.zeros(5), cam.left2right, cam.width, cam.height
+    )
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _pose(case: str, scene: render.Scene, cam: render.StereoRender, rng: np.random.Generator):
+    """left2world of one view of ``case``."""
+    if case.startswith("board"):
+        centre = scene.edges("texture").reshape(-1, 3).mean(axis=0)
+        target = centre + np.r_[rng.uniform(-0.015, 0.015, 2), 0.0]
+        if case == "board-aligned":
+            eye = target + DISTANCE * _unit(np.r_[rng.uniform(-0.05, 0.05, 2), 1.0])
+            return cam.look_at(target, eye, up=(0.0, 1.0, 0.0))
+        tilt = math.radians(rng.uniform(0.0, 25.0))
+        azimuth = rng.uniform(0.0, 2 * math.pi)
+        direction = np.array(
+            [math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), math.cos(tilt)]
+        )
+        roll = rng.uniform(0.0, 2 * math.pi)
+        up = np.array([math.cos(roll), math.sin(roll), 0.0])
+        return cam.look_at(target, target + DISTANCE * direction, up=up)
+    points = scene.edges().reshape(-1, 3)
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    azimuth = rng.uniform(0.0, 2 * math.pi)
+    elevation = math.radians(rng.uniform(20.0, 50.0))
+    direction = np.array(
+        [
+            math.cos(azimuth) * math.cos(elevation),
+            math.sin(azimuth) * math.cos(elevation),
+            math.sin(elevation),
+        ]
+    )
+    return cam.look_at(centre, centre + DISTANCE * direction, up=(0.0, 0.0, 1.0))
+
+
+def _silhouettes(e: StereoEdges, frame: render.StereoFrame, near_edge: np.ndarray) -> np.ndarray:
+    """Ground-truth silhouettes: a depth jump across the edge and no true edge within 1 mm."""
+    depth = frame.depth_left
+    h, w = depth.shape
+    normals = e.left_segments.normals[e.left_index]
+    sides = []
+    for offset in (-3.0, 3.0):
+        q = np.rint(e.raw_pixels + offset * normals).astype(np.int64)
+        q[:, 0] = np.clip(q[:, 0], 0, w - 1)
+        q[:, 1] = np.clip(q[:, 1], 0, h - 1)
+        sides.append(depth[q[:, 1], q[:, 0]])
+    a, b = sides
+    with np.errstate(invalid="ignore"):
+        jump = ~np.isfinite(a) | ~np.isfinite(b) | (np.abs(a - b) > 0.01)
+    return jump & ~near_edge
+
+
+def run_view(
+    case: str, scene: render.Scene, cam: render.StereoRender, seed: int, repeats: int
+) -> ViewResult:
+    """Render one view of ``case``, extract and score its primitives, time the extraction."""
+    rng = np.random.default_rng(seed)
+    left2world = _pose(case, scene, cam, rng)
+    frame = render.render_stereo(scene, cam, left2world)
+    rig = _rig(cam)
+    times, cpu = [], []
+    e = stereo_edges(frame.left, frame.right, rig)
+    for _ in range(repeats):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        e = stereo_edges(frame.left, frame.right, rig)
+        times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    R, t = left2world[:3, :3], left2world[:3, 3]
+    if len(e):
+        distance, angle = render.edge_ground_truth(scene, e.positions @ R.T + t, e.directions @ R.T)
+    else:
+        distance, angle = np.zeros(0), np.zeros(0)
+    silhouette = _silhouettes(e, frame, distance < 1e-3)
+    keep = np.ones(len(e), bool) if case.startswith("board") else ~silhouette & ~e.occluding
+    return ViewResult(
+        left=e.counts["left"],
+        right=e.counts["right"],
+        matches=len(e),
+        flagged=int(e.occluding.sum()),
+        silhouettes=int(silhouette.sum()),
+        flagged_silhouettes=int((silhouette & e.occluding).sum()),
+        outliers_all=int((distance > OUTLIER).sum()),
+        evaluated=int(keep.sum()),
+        outliers_eval=int((distance[keep] > OUTLIER).sum()),
+        distance=distance[keep],
+        angle=angle[keep],
+        ms=1e3 * statistics.median(times),
+        cpu_ms=1e3 * statistics.median(cpu),
+    )
+
+
+def _scene(case: str, seed: int) -> render.Scene:
+    rng = np.random.default_rng([seed, CASES.index(case)])
+    if case.startswith("board"):
+        return render.board_scene(rng)
+    return render.object_scene(case, rng)
+
+
+def _camera(case: str, supersample: int) -> render.StereoRender:
+    verge = math.radians(2.0) if case == "board-verged" else 0.0
+    return render.StereoRender(supersample=supersample, verge=verge)
+
+
+def _fmt_row(label: str, views: Sequence[ViewResult]) -> str:
+    n = len(views)
+    matches = sum(v.matches for v in views)
+    evaluated = sum(v.evaluated for v in views)
+    distance = np.concatenate([v.distance for v in views])
+    angle = np.concatenate([v.angle for v in views])
+    med_d = f"{1e3 * np.median(distance):.3f}" if len(distance) else "-"
+    med_a = f"{math.degrees(np.median(angle)):.2f}" if len(angle) else "-"
+    p90_a = f"{math.degrees(np.percentile(angle, 90)):.1f}" if len(angle) else "-"
+    sil = sum(v.silhouettes for v in views)
+    flagged_sil = sum(v.flagged_silhouettes for v in views)
+    return (
+        f"| {label} | {n} | {sum(v.left for v in views) / n:.0f} / "
+        f"{sum(v.right for v in views) / n:.0f} | {matches / n:.0f} | "
+        f"{sum(v.flagged for v in views) / n:.1f} | {sil / n:.1f} ({flagged_sil} flagged) | "
+        f"{100 * sum(v.outliers_all for v in views) / max(matches, 1):.1f} / "
+        f"{100 * sum(v.outliers_eval for v in views) / max(evaluated, 1):.1f} | "
+        f"{evaluated / n:.0f} | {med_d} | {med_a} | {p90_a} | "
+        f"{statistics.median(v.ms for v in views):.1f} / "
+        f"{statistics.median(v.cpu_ms for v in views):.1f} |"
+    )
+
+
+HEADER = (
+    "| case | views | segments L / R | matches | flagged occluding | GT silhouettes | "
+    "outliers % (all / eval) | eval | median pos mm | median dir deg | p90 dir deg | "
+    "ms / pair (wall / CPU) |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark and print its Markdown table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--views", type=int, default=4, help="views per case (default 4)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    parser.add_argument("--supersample", type=int, default=3, help="render factor (default 3)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs per view (5)")
+    parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
+    parser.add_argument("--verbose", action="store_true", help="also print one row per view")
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    one, five, _ = os.getloadavg()
+    print(
+        f"# Stereo edge benchmark: seed {args.seed}, {args.views} view(s) per case, "
+        f"supersample {args.supersample}, one thread (load {one:.2f} {five:.2f} on "
+        f"{os.cpu_count()} CPUs)\n"
+    )
+    rows, detail = [], []
+    for case in args.cases:
+        scene = _scene(case, args.seed)
+        cam = _camera(case, args.supersample)
+        views = []
+        for i in range(args.views):
+            seed = int(
+                np.random.SeedSequence([args.seed, CASES.index(case), i]).generate_state(1)[0]
+            )
+            views.append(run_view(case, scene, cam, seed, args.repeats))
+            if args.verbose:
+                detail.append(_fmt_row(f"{case} #{i}", views[-1:]))
+        rows.append(_fmt_row(case, views))
+    print(HEADER)
+    print("\n".join(rows))
+    if detail:
+        print()
+        print(HEADER)
+        print("\n".join(detail))
+    print(
+        "\nTargets: board <= 0.06 mm and <= 1.6 deg; mug, goblet (eval: not flagged, not "
+        "silhouette) <= 0.25 mm and <= 4 deg; <= 20 ms per pair including rectification."
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,101 @@
+"""Extract 3D edge primitives from one stereo image pair and write them as PLY.
+
+Rectifies the pair with the two ROS camera_info files (raw images; images that are already
+rectified need camera_info with identity R and no distortion), detects short edge segments
+in both images, matches them along the rows and triangulates each match into a 3D point
+with a direction, in the LEFT camera's optical frame (x right, y down, z forward), metres.
+The PLY vertices hold x y z, the unit direction nx ny nz and the scalars confidence,
+sigma (metres), occluding (0/1) and direction_sigma (radians); see docs/edges.md.
+
+Example:
+  edgeparts edges left.png right.png --left-info left.yaml --right-info right.yaml \\
+      -o edges.ply --preview preview.png --min-depth 0.3 --max-depth 1.0
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edgeparts.camera import StereoRig, read_camera_info
+from edgeparts.edges import StereoSettings, draw_matches, stereo_edges, write_edges_ply
+from edgeparts.errors import FileFormatError, InputError
+from edgeparts.io.files import write_bytes_atomic
+
+NAME = "edges"
+HELP = "stereo pair + camera_info -> 3D edge primitives (PLY)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register the arguments of ``edgeparts edges``."""
+    parser.add_argument("left", type=Path, metavar="LEFT_IMAGE", help="left image (png, jpg...)")
+    parser.add_argument("right", type=Path, metavar="RIGHT_IMAGE", help="right image")
+    parser.add_argument("--left-info", type=Path, required=True, help="left camera_info YAML")
+    parser.add_argument("--right-info", type=Path, required=True, help="right camera_info YAML")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output PLY file")
+    parser.add_argument("--preview", type=Path, help="also draw the matches into this PNG")
+    parser.add_argument(
+        "--min-depth", type=float, default=0.2, help="nearest depth searched, metres (0.2)"
+    )
+    parser.add_argument(
+        "--max-depth", type=float, default=3.0, help="farthest depth searched, metres (3.0)"
+    )
+    parser.add_argument("--ascii", action="store_true", help="write an ASCII PLY")
+
+
+def read_image(path: Path, what: str) -> np.ndarray:
+    """The image at ``path`` as uint8/uint16, grey or BGR; FileFormatError if unreadable."""
+    if not path.is_file():
+        msg = f"{path}: no such {what} file."
+        raise FileFormatError(msg)
+    data = np.fromfile(path, dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        msg = f"{path}: cannot be read as an image (expected PNG, JPEG, PPM, TIFF...)."
+        raise FileFormatError(msg)
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+    return image
+
+
+def run(args: argparse.Namespace) -> int:
+    """Read the inputs, extract the primitives, write the PLY (and the preview)."""
+    left_info = read_camera_info(args.left_info)
+    right_info = read_camera_info(args.right_info)
+    rig = StereoRig(left_info, right_info)
+    left = read_image(args.left, "left image")
+    right = read_image(args.right, "right image")
+    left_info.check_image(left, f"left image {args.left}")
+    right_info.check_image(right, f"right image {args.right}")
+    settings = StereoSettings(min_depth=args.min_depth, max_depth=args.max_depth)
+    start = time.perf_counter()
+    edges = stereo_edges(left, right, rig, settings)
+    elapsed = time.perf_counter() - start
+    if len(edges) == 0:
+        msg = (
+            f"No edge primitive matched between {args.left} and {args.right} (depths "
+            f"{args.min_depth:g}-{args.max_depth:g} m); check the camera_info files and the range."
+        )
+        raise InputError(msg)
+    preview = None
+    if args.preview is not None:
+        image = left if left.dtype == np.uint8 else cv2.convertScaleAbs(left, alpha=255 / 65535)
+        ok, preview = cv2.imencode(".png", draw_matches(image, edges))
+        if not ok:  # pragma: no cover - PNG encoding of a uint8 BGR image does not fail
+            msg = f"Cannot encode the preview image for {args.preview}."
+            raise InputError(msg)
+    write_edges_ply(args.output, edges, binary=not args.ascii)
+    if preview is not None:
+        data = preview.tobytes()
+        write_bytes_atomic(args.preview, data)
+    c = edges.counts
+    print(
+        f"segments left {c['left']} right {c['right']}, {c['matches']} primitives "
+        f"({c['occluding']} occluding), {1e3 * elapsed:.1f} ms; wrote {args.output}"
+        + (f" and {args.preview}" if args.preview is not None else "")
+    )
+    return 0
