@@ -8,7 +8,8 @@ dynamic lift-and-shake oracle (:mod:`~edgeparts.sim.dynamics`), batches of simul
 and object models (:mod:`~edgeparts.sim.simulate`) and the leave-one-out experiment of the
 paper's Sec. V-A (:mod:`~edgeparts.sim.experiment`, tables via :mod:`~edgeparts.sim.stats`),
 and textured stereo scenes with exact edge ground truth for perception tests and benchmarks
-(:mod:`~edgeparts.sim.render`, patterns and scene builders in :mod:`~edgeparts.sim.textures`).
+(:mod:`~edgeparts.sim.render`, scenes in :mod:`~edgeparts.sim.scenes`, patterns and UV maps
+in :mod:`~edgeparts.sim.textures`).
 
 Importing it imports PyBullet once with its build banner (printed on file descriptor 2)
 silenced, so command output and progress bars stay clean.

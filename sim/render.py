@@ -31,7 +31,8 @@ at the final size. The OpenGL depth d is linearised as z = far near / (far - (fa
 normals of the mesh faces the points lie on (searched among the faces near each point),
 turned towards the camera. Edges are :attr:`Scene.texture_edges` (the painted polygon sides mapped
 through the UV coordinates, see :mod:`edgeparts.sim.textures`) and :attr:`Scene.crease_edges`
-(mesh edges bending by more than the crease angle, and open borders).
+(mesh edges bending by more than the crease angle, and open borders). The scenes and their
+builders live in :mod:`edgeparts.sim.scenes`; this module re-exports them.
 
 Rendering choices
 -----------------
@@ -65,7 +66,7 @@ from edgeparts.geometry import (
     check_scalar,
     invert_transforms,
 )
-from edgeparts.sim.textures import (
+from edgeparts.sim.scenes import (
     EdgeKind,
     Scene,
     TexturedMesh,
