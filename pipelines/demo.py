@@ -7,7 +7,10 @@ shared handle (:mod:`edgeparts.testbed`), candidate parts ranked by generality, 
 transferred to a held-out cone with the same handle, scored by how many land near it. Then
 the paper's simulated experiment (Sec. V-A) at a reduced scale: PyBullet grasps on three
 generated objects, parts learned without each, transferred grasps executed and scored.
-Later issues extend it with stereo and bags.
+Then stereo perception (Sec. V-B's visual models): a rig calibrated from rendered
+checkerboards (``edgeparts calibrate stereo``), a rendered stereo pair of a textured mug,
+its 3D edge primitives scored against the renderer's exact ground truth, and the axial edge
+density built from them. Bags come with a later issue.
 """
 
 from __future__ import annotations
@@ -232,8 +235,99 @@ def run_demo(output: Path, *, seed: int = 0, n_points: int = 2000) -> DemoReport
     report.files.extend(files)
 
     _demo_parts(output, seed, rng, report)
+    _demo_stereo(output / "stereo", seed, report)
     _demo_simulation(output / "paper_sim", seed, report)
     return report
+
+
+def _demo_stereo(output: Path, seed: int, report: DemoReport) -> None:
+    """Calibrate a rendered rig, then build a mug's edge density from one stereo pair."""
+    import contextlib
+    import io as stdio
+
+    import cv2
+
+    from edgeparts.calibration import Checkerboard
+    from edgeparts.calibration.synthetic import random_board_poses, render_board
+    from edgeparts.camera import CameraInfo, StereoRig, read_camera_info
+    from edgeparts.edges import draw_matches, edge_density, stereo_edges, write_edges_ply
+    from edgeparts.io.files import write_bytes_atomic
+    from edgeparts.pipelines.cli import main
+    from edgeparts.sim import render
+
+    rng = np.random.default_rng([seed, 5])
+    cam = render.StereoRender()  # 640 x 480, fx 650 px, baseline 90 mm, 3 x 3 anti-aliasing
+    left_cam = CameraInfo(cam.width, cam.height, cam.K, name="left")
+    right_cam = CameraInfo(cam.width, cam.height, cam.K, name="right")
+    board = Checkerboard(9, 6, 0.025)
+    poses = random_board_poses(12, rng, board, [left_cam, right_cam], [np.eye(4), cam.left2right])
+    boards = output / "boards"
+    boards.mkdir(parents=True, exist_ok=True)
+    for i, board2left in enumerate(poses):
+        for side, camera, pose in (
+            ("left", left_cam, board2left),
+            ("right", right_cam, cam.left2right @ board2left),
+        ):
+            image = render_board(camera, board, pose)
+            write_bytes_atomic(boards / f"{side}_{i:02d}.png", _png(cv2, image))
+    rig_dir = output / "rig"
+    argv = ["calibrate", "stereo", "--left", str(boards / "left_*.png")]
+    argv += ["--right", str(boards / "right_*.png"), "--board", "9x6", "--square", "0.025"]
+    argv += ["-o", str(rig_dir)]
+    with contextlib.redirect_stdout(stdio.StringIO()), contextlib.redirect_stderr(stdio.StringIO()):
+        code = main(argv)
+    if code != 0:
+        msg = f"the demo's stereo calibration failed with exit code {code}"
+        raise RuntimeError(msg)
+    rig = StereoRig(
+        read_camera_info(rig_dir / "left.yaml"), read_camera_info(rig_dir / "right.yaml")
+    )
+    report.add(
+        "stereo rig calibrated (12 rendered board pairs)",
+        f"baseline {rig.baseline * 1e3:.3f} mm (true {cam.baseline * 1e3:.3f}), "
+        f"fx {rig.fx:.2f} px (true {cam.K[0, 0]:.2f}); {rig_dir / 'left.yaml'}",
+    )
+
+    scene = render.object_scene("mug", rng)
+    points = scene.edges().reshape(-1, 3)
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    eye = centre + 0.45 * np.array([0.7, -0.4, 0.6]) / np.linalg.norm([0.7, -0.4, 0.6])
+    left2world = cam.look_at(centre, eye)
+    frame = render.render_stereo(scene, cam, left2world)
+    for side, image in (("left", frame.left), ("right", frame.right)):
+        report.files.append(write_bytes_atomic(output / f"mug_{side}.png", _png(cv2, image)))
+    start = time.perf_counter()
+    edges = stereo_edges(frame.left, frame.right, rig)
+    ms = (time.perf_counter() - start) * 1e3
+    R, t = left2world[:3, :3], left2world[:3, 3]
+    distance, angle = render.edge_ground_truth(
+        scene, edges.positions @ R.T + t, edges.directions @ R.T
+    )
+    inner = ~edges.occluding
+    report.add(
+        "mug stereo pair -> 3D edge primitives",
+        f"{edges.counts['left']} / {edges.counts['right']} segments, {len(edges)} matched "
+        f"in {ms:.0f} ms; not flagged occluding (unflagged silhouettes included): median "
+        f"{np.median(distance[inner]) * 1e3:.2f} "
+        f"mm and {math.degrees(float(np.median(angle[inner]))):.1f} deg from the true edges",
+    )
+    density = edge_density(edges, (0.004, 0.2))
+    report.add("mug edge density (axial)", f"{len(density)} kernels, h 4 mm, sigma 0.2 rad")
+    report.files.append(
+        io.save_density(output / "mug_edges.npz", density, metadata={"object": "mug"})
+    )
+    report.files.append(write_edges_ply(output / "mug_edges.ply", edges))
+    preview = draw_matches(frame.left, edges)
+    report.files.append(write_bytes_atomic(output / "mug_edges_preview.png", _png(cv2, preview)))
+    report.files.extend([rig_dir / "left.yaml", rig_dir / "right.yaml", rig_dir / "report.json"])
+
+
+def _png(cv2, image: np.ndarray) -> bytes:
+    ok, data = cv2.imencode(".png", image)
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+        msg = "cv2.imencode failed on a demo image"
+        raise RuntimeError(msg)
+    return data.tobytes()
 
 
 def _demo_simulation(output: Path, seed: int, report: DemoReport) -> None:

@@ -41,6 +41,17 @@ def test_demo_runs_and_writes_its_files(tmp_path, capsys):
     sim = tmp_path / "out" / "paper_sim"
     assert (sim / "table3.png").read_bytes()[:4] == b"\x89PNG"
     assert "Table III" in (sim / "table3.md").read_text()
+    # Stereo: a calibrated rig, then a mug's edge density from one rendered stereo pair.
+    stereo = tmp_path / "out" / "stereo"
+    assert "stereo rig calibrated" in out
+    report = json.loads((stereo / "rig" / "report.json").read_text())
+    assert abs(report["baseline_m"] - 0.09) < 1e-4
+    edges = io.load_density(stereo / "mug_edges.npz")
+    assert isinstance(edges, OrientedPointDensity)
+    assert edges.symmetry == "axial"
+    ply = io.read_ply(stereo / "mug_edges.ply")
+    assert ply["x"].shape == (len(edges),)
+    assert len(edges) >= 20
 
 
 @pytest.fixture
