@@ -10,7 +10,8 @@ Cases (``--views`` views each, view i seeded from ``--seed``, the case and i):
   rolled randomly about the optical axis (texture edges at random image angles);
 - ``board-aligned``: the board nearly frontal with its sides along the image axes (no roll):
   most edges are exactly vertical or horizontal, where the renderer's supersampling
-  quantises their positions to 1/(2 s) px; reported as the hard case it is;
+  quantises their positions to 1/(2 s) px; reported as the hard case it is (0.088 mm at
+  s = 3, 0.051 mm at the default s = 5: the renderer's limit, not the pipeline's);
 - ``board-verged``: the board seen by a rig whose cameras are toed in by 2 deg each: raw
   images, rectified by the rig built with ``StereoRig.from_calibration`` from the known K and
   left2right (rectification is included in the timing);
@@ -227,7 +228,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--views", type=int, default=4, help="views per case (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    parser.add_argument("--supersample", type=int, default=3, help="render factor (default 3)")
+    parser.add_argument("--supersample", type=int, default=5, help="render factor (default 5)")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per view (5)")
     parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     parser.add_argument("--verbose", action="store_true", help="also print one row per view")
