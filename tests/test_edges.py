@@ -803,6 +803,44 @@ def test_rendered_board_primitives_match_the_ground_truth():
     assert np.mean(distance > 5e-3) < 0.02
 
 
+def test_rendered_mug_primitives_agree_with_the_mesh_and_the_depth_buffer():
+    # A textured mug rendered by PyBullet: texture and crease primitives lie on the mesh's
+    # true edges, and their depth agrees with the renderer's depth buffer at their pixels.
+    from edgeparts.sim import render
+
+    scene = render.object_scene("mug", np.random.default_rng(2))
+    cam = render.StereoRender(supersample=3)
+    points = scene.edges().reshape(-1, 3)
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    direction = np.array([0.6, -0.5, 0.55]) / np.linalg.norm([0.6, -0.5, 0.55])
+    left2world = cam.look_at(centre, centre + 0.45 * direction)
+    frame = render.render_stereo(scene, cam, left2world)
+    rig = StereoRig.from_calibration(
+        cam.K, np.zeros(5), cam.K, np.zeros(5), cam.left2right, cam.width, cam.height
+    )
+    e = stereo_edges(frame.left, frame.right, rig)
+    assert len(e) > 30
+    R, t = left2world[:3, :3], left2world[:3, 3]
+    distance, angle = render.edge_ground_truth(scene, e.positions @ R.T + t, e.directions @ R.T)
+    on_edges = distance < 1e-3  # texture and crease primitives (silhouettes are farther)
+    assert on_edges.mean() > 0.5
+    assert np.median(distance[on_edges]) < 3e-4
+    assert np.degrees(np.median(angle[on_edges])) < 5.0
+    # The depth buffer, interpolated at the primitive's sub-pixel position in the left
+    # image: texture edges lie on one continuous surface, so their depth matches it.
+    texture = on_edges & ~e.occluding
+    depth = cv2.remap(
+        frame.depth_left.astype(np.float32),
+        e.raw_pixels[texture, 0].astype(np.float32)[None, :],
+        e.raw_pixels[texture, 1].astype(np.float32)[None, :],
+        cv2.INTER_LINEAR,
+    )[0]
+    finite = np.isfinite(depth)
+    assert finite.mean() > 0.8
+    error = np.abs(e.positions[texture, 2][finite] - depth[finite])
+    assert np.median(error) < 3e-4  # measured 0.09 mm
+
+
 def test_camera_info_of_a_rectified_pair_is_used_as_is(plane_pair, plane_edges):
     left, right, rig, _, _ = plane_pair
     rectified = StereoRig(
