@@ -13,8 +13,11 @@ travels per unit of ``t`` (1 for a translation, the largest distance from the jo
 a link point for a rotation). With ``d`` the distance from the moving links to the object
 (:meth:`Hand.min_distance`, queried within ``step`` only, since PyBullet returns one point
 per triangle of a concave mesh inside the query radius), advancing ``t`` by
-``(d - tolerance / 2) / rate`` -- or ``step / rate`` when nothing is within ``step`` -- cannot
-make the links penetrate: this is conservative advancement. A link touches when
+``(d - tolerance / 2) / rate`` -- or ``r / rate`` when nothing is within the query radius
+``r`` -- cannot make the links penetrate: this is conservative advancement. The radius
+starts at ``step`` and doubles after each query that finds nothing (up to
+``_MAX_RADIUS_STEPS`` steps), so motions through free space take a few queries; it falls
+back to ``step`` as soon as something is within it. A link touches when
 ``0 <= d <= tolerance``. If PyBullet's distances ever disagree with the bound (a negative
 distance after a step), the step is refined by bisection.
 
@@ -50,6 +53,7 @@ from .hand import Hand, check_pose
 __all__ = ["GraspResult", "GraspStatus", "execute_grasp", "surface_normal_poses"]
 
 _BISECTIONS = 40
+_MAX_RADIUS_STEPS = 4  # the query radius grows up to this many steps in free space
 _ALL_LINKS = -2  # for _min_distance: every link of the hand (-1 is the palm)
 
 
@@ -119,7 +123,7 @@ class GraspResult:
 
 def _advance(
     set_param: Callable[[float], None],
-    probe: Callable[[], list[float]],
+    probe: Callable[[float], list[float]],
     rates: Sequence[float],
     start: float,
     stop: float,
@@ -129,37 +133,40 @@ def _advance(
 ) -> tuple[float, list[float]]:
     """Conservative advancement of one parameter from ``start`` to ``stop`` (see module doc).
 
-    ``probe`` returns the distance of each moving link (inf if farther than ``step``);
-    ``rates`` bounds each link's point displacement per unit of the parameter.
+    ``probe(radius)`` returns the distance of each moving link (inf if farther than
+    ``radius``); ``rates`` bounds each link's point displacement per unit of the parameter.
     Returns the final parameter and the final distances; some distance is <= ``tolerance``
     unless the parameter reached ``stop``; the links are left at the returned parameter.
-    ``initial``: the distances ``probe`` returns at ``start`` when the links are already
-    there (saves a set and a probe).
+    ``initial``: the distances ``probe(step)`` returns at ``start`` when the links are
+    already there (saves a set and a probe).
     """
     t = start
+    radius, max_radius = step, _MAX_RADIUS_STEPS * step
     if initial is None:
         set_param(t)
-        d = probe()
+        d = probe(radius)
     else:
         d = initial
     while min(d) > tolerance and t < stop:
         if len(d) == 1:
             d0 = d[0]
-            delta = (step if math.isinf(d0) else d0 - 0.5 * tolerance) / rates[0]
+            delta = (radius if math.isinf(d0) else d0 - 0.5 * tolerance) / rates[0]
         else:
             delta = min(
-                (step if math.isinf(dk) else dk - 0.5 * tolerance) / rate
+                (radius if math.isinf(dk) else dk - 0.5 * tolerance) / rate
                 for dk, rate in zip(d, rates, strict=True)
             )
+        # Nothing within the radius: query farther next time; something: back to step.
+        radius = min(2.0 * radius, max_radius) if all(map(math.isinf, d)) else step
         t_new = min(t + delta, stop)
         set_param(t_new)
-        d_new = probe()
+        d_new = probe(radius)
         if min(d_new) < 0.0:  # PyBullet disagrees with the bound: bisect [t, t_new]
             lo, hi, d_lo = t, t_new, d
             for _ in range(_BISECTIONS):
                 mid = 0.5 * (lo + hi)
                 set_param(mid)
-                d_mid = probe()
+                d_mid = probe(radius)
                 if min(d_mid) < 0.0:
                     hi = mid
                 elif min(d_mid) > tolerance:
@@ -242,8 +249,11 @@ def _close_finger(hand: Hand, body: int, finger: int, step: float, tolerance: fl
 
     hb = hand.body
 
-    def probe_both() -> list[float]:
-        return [_min_distance(c, hb, body, step, prox), _min_distance(c, hb, body, step, dist)]
+    def probe_both(radius: float) -> list[float]:
+        return [
+            _min_distance(c, hb, body, radius, prox),
+            _min_distance(c, hb, body, radius, dist),
+        ]
 
     q_p, (d_p, d_d) = _advance(
         set_coupled,
@@ -262,8 +272,8 @@ def _close_finger(hand: Hand, body: int, finger: int, step: float, tolerance: fl
     def set_distal(q: float) -> None:
         p.resetJointState(hand.body, dist, q, physicsClientId=c)
 
-    def probe_distal() -> list[float]:
-        return [_min_distance(c, hb, body, step, dist)]
+    def probe_distal(radius: float) -> list[float]:
+        return [_min_distance(c, hb, body, radius, dist)]
 
     # The links are at (q_p, q_d0) already and d_d is the distal distance there.
     _advance(
@@ -347,9 +357,11 @@ def execute_grasp(
     overshoot : float, metres
         How far past the requested pose the approach may go, >= 0.
     step : float, metres
-        Largest displacement of any hand point per motion step, and the distance query
-        radius; > 0. Smaller steps are not more accurate (conservative advancement never
-        tunnels through thin walls), only slower far from the object.
+        Distance query radius near the object, and the largest displacement of any hand
+        point per motion step when nothing is within it; > 0. In free space the radius
+        doubles per empty query, up to 4 ``step`` (larger radii return one point per
+        triangle within them and cost more than they save). Smaller steps are not more accurate
+        (conservative advancement never tunnels through thin walls), only slower.
     tolerance : float, metres
         A link touches when its distance is in [0, tolerance]; > 0.
     contacts_per_link : int
@@ -421,7 +433,7 @@ def execute_grasp(
 
     travel, d = _advance(
         _Approach(hand, start),
-        lambda: [_min_distance(client, hand.body, body, step, _ALL_LINKS)],
+        lambda radius: [_min_distance(client, hand.body, body, radius, _ALL_LINKS)],
         (1.0,),
         0.0,
         backoff + overshoot,

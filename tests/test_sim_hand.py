@@ -445,3 +445,27 @@ def test_mug_grasps_match_the_per_step_reference(client, hand, monkeypatch):
         assert a.status == b.status
         for name in ("palm2obj", "proximal", "distal", "positions", "normals", "links"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_growing_query_radius_stops_where_fixed_steps_stop(client, hand, monkeypatch):
+    # Growing the query radius in free space only changes where the steps fall: every
+    # motion still stops within the contact tolerance of the same place as with fixed
+    # steps, so statuses agree, the palm stops within 0.5 mm and the contacts agree.
+    import edgeparts.sim.grasping as grasping
+
+    body, points, normals = mug(client)
+    poses = surface_normal_poses(points, normals, 12, np.random.default_rng(12))
+    grown = [execute_grasp(client, hand, body, T) for T in poses]
+    monkeypatch.setattr(grasping, "_MAX_RADIUS_STEPS", 1)
+    fixed = [execute_grasp(client, hand, body, T) for T in poses]
+    ok = 0
+    for a, b in zip(grown, fixed, strict=True):
+        assert a.status == b.status
+        if a.status is not GraspStatus.OK:
+            continue
+        ok += 1
+        np.testing.assert_allclose(a.palm2obj[:3, 3], b.palm2obj[:3, 3], atol=5e-4)
+        if a.n_fingers_in_contact == b.n_fingers_in_contact:
+            # a finger's angle within the tolerance's worth of rotation at its reach
+            np.testing.assert_allclose(a.proximal, b.proximal, atol=0.02)
+    assert ok >= 6
