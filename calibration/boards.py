@@ -380,3 +380,13 @@ def detect_corners(
         return None
     ordered, _ = canonical_corner_order(corners.reshape(-1, 2), board, gray)
     return refine_corners(gray, ordered, board, blur=blur)
+
+
+def project_points(
+    points: np.ndarray, K: np.ndarray, D: np.ndarray, a2cam: np.ndarray
+) -> np.ndarray:
+    """Pixels (n, 2) of (n, 3) ``points`` in frame a, seen by a camera (K, plumb_bob D) at
+    ``a2cam`` (4, 4), metres: ``cv2.projectPoints`` with the pose as a matrix."""
+    rvec, _ = cv2.Rodrigues(a2cam[:3, :3])
+    uv, _ = cv2.projectPoints(points, rvec, a2cam[:3, 3], K, D)
+    return uv.reshape(-1, 2)

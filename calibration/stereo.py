@@ -33,7 +33,7 @@ import numpy as np
 from edgeparts.camera import StereoRig
 from edgeparts.errors import InputError
 
-from .boards import Checkerboard, Detector, detect_corners, to_gray
+from .boards import Checkerboard, Detector, detect_corners, project_points, to_gray
 from .refine import RigRefinement, refine_stereo_rig
 
 __all__ = [
@@ -258,12 +258,6 @@ def _pose(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
     return out
 
 
-def _project(points: np.ndarray, K: np.ndarray, D: np.ndarray, a2cam: np.ndarray) -> np.ndarray:
-    rvec, _ = cv2.Rodrigues(a2cam[:3, :3])
-    uv, _ = cv2.projectPoints(points, rvec, a2cam[:3, 3], K, D)
-    return uv.reshape(-1, 2)
-
-
 def reprojection_errors(
     board: Checkerboard,
     left_corners,
@@ -299,8 +293,10 @@ def reprojection_errors(
     el = np.empty(L.shape[:2])
     er = np.empty(L.shape[:2])
     for k, pose in enumerate(np.asarray(board2left, dtype=np.float64)):
-        el[k] = np.linalg.norm(_project(board.object_points, KL, DL, pose) - L[k], axis=1)
-        er[k] = np.linalg.norm(_project(board.object_points, KR, DR, a2b @ pose) - Rc[k], axis=1)
+        el[k] = np.linalg.norm(project_points(board.object_points, KL, DL, pose) - L[k], axis=1)
+        er[k] = np.linalg.norm(
+            project_points(board.object_points, KR, DR, a2b @ pose) - Rc[k], axis=1
+        )
     return el, er
 
 

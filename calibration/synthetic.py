@@ -37,7 +37,7 @@ from edgeparts.geometry import (
     matrix_from_rotvec,
 )
 
-from .boards import Checkerboard
+from .boards import Checkerboard, project_points
 
 __all__ = ["random_board_poses", "render_board"]
 
@@ -261,12 +261,6 @@ def render_board(
     return images[0] if single else images
 
 
-def _project(points: np.ndarray, K: np.ndarray, D: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    rvec, _ = cv2.Rodrigues(pose[:3, :3])
-    uv, _ = cv2.projectPoints(points, rvec, pose[:3, 3], K, D)
-    return uv.reshape(-1, 2)
-
-
 def random_board_poses(
     n: int,
     rng: np.random.Generator,
@@ -385,7 +379,7 @@ def _in_view(points, K, D, w, h, board2camera, margin) -> bool:
     normal = board2camera[:3, 2]
     if normal @ board2camera[:3, 3] <= 0:
         return False
-    uv = _project(points, K, D, board2camera)
+    uv = project_points(points, K, D, board2camera)
     inside = (uv[:, 0] >= margin) & (uv[:, 0] <= w - 1 - margin)
     inside &= (uv[:, 1] >= margin) & (uv[:, 1] <= h - 1 - margin)
     return bool(inside.all())

@@ -768,8 +768,7 @@ def test_cli_help_has_an_example(capsys):
 def test_registered_command_runs_through_main(cli_inputs, capsys):
     from edgeparts.pipelines import cli
 
-    if "edges" not in cli.COMMANDS:
-        pytest.skip("edges is not registered in pipelines/cli.py COMMANDS yet")
+    assert "edges" in cli.COMMANDS
     d = cli_inputs
     assert cli.main(["edges", *_args(d)]) == 0
     (d / "out.ply").unlink()
