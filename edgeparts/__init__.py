@@ -37,6 +37,7 @@ _EXPORTS = {
 }
 
 _SUBMODULES = (
+    "bags",
     "camera",
     "density",
     "edges",
@@ -53,6 +54,7 @@ _SUBMODULES = (
     "scenes",
     "synthetic",
     "testbed",
+    "viz",
 )
 
 __all__ = ["__version__", *sorted(_EXPORTS), *_SUBMODULES]

@@ -1,0 +1,54 @@
+"""The recording contract over ROS bags: read and write stereo recordings of grasp trials.
+
+A recording (ROS 1 ``.bag``, ROS 2 ``.mcap`` / ``.db3`` or a ROS 2 bag directory) holds a
+stereo pair of image topics with their camera_info, ``/tf`` and ``/tf_static``, joint states
+and one grasp outcome per trial; topic and frame names come from a :class:`RecordingConfig`.
+The contract (topics, types, frames, the ``GraspOutcome`` message, trial semantics) is
+described in ``docs/recording.md``.
+
+Read with :func:`open_recording` (a :class:`Recording`), write with
+:class:`RecordingWriter`; :class:`TfBuffer` composes and interpolates tf trees.
+"""
+
+from __future__ import annotations
+
+# The implementation (private modules): contract <- decode, tf, values <- write, read, summary.
+from edgeparts._bags_contract import (
+    GRASP_OUTCOME_MSG_ROS1,
+    GRASP_OUTCOME_MSG_ROS2,
+    GRASP_OUTCOME_TYPE,
+    RecordingConfig,
+    Storage,
+    Trial,
+    make_typestore,
+    ros_quaternion_from_wxyz,
+    wxyz_from_ros_quaternion,
+)
+from edgeparts._bags_decode import IMAGE_ENCODINGS, camera_info_from_msg, decode_image
+from edgeparts._bags_read import Recording, open_recording
+from edgeparts._bags_tf import TfBuffer
+from edgeparts._bags_values import JointStates, RecordingSummary, StereoPair, TopicSummary
+from edgeparts._bags_write import RecordingWriter
+
+__all__ = [
+    "GRASP_OUTCOME_MSG_ROS1",
+    "GRASP_OUTCOME_MSG_ROS2",
+    "GRASP_OUTCOME_TYPE",
+    "IMAGE_ENCODINGS",
+    "JointStates",
+    "Recording",
+    "RecordingConfig",
+    "RecordingSummary",
+    "RecordingWriter",
+    "StereoPair",
+    "Storage",
+    "TfBuffer",
+    "TopicSummary",
+    "Trial",
+    "camera_info_from_msg",
+    "decode_image",
+    "make_typestore",
+    "open_recording",
+    "ros_quaternion_from_wxyz",
+    "wxyz_from_ros_quaternion",
+]
