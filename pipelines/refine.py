@@ -1,0 +1,833 @@
+"""Refine logged grasp poses relative to the object with a gtsam factor graph.
+
+A robot explores grasps on an object while it records. For each trial i it knows, noisily,
+its gripper pose at closing (``gripper2base``, forward kinematics), a vision estimate of the
+object in the camera (``object2cam``, with gross outliers, or missing) taken with the camera
+at ``cam2base_view`` (from tf), and optionally a tracker's observation of the gripper in the
+camera at closing (``gripper2cam``, camera at ``cam2base_close``). The camera's tf pose
+carries one constant unknown mounting error E on its last link, so the true camera pose is
+``cam2base_tf @ E``. The wanted quantity is ``gripper2object = inv(object2base) @
+gripper2base``.
+
+The graph
+---------
+Variables: one shared extrinsic correction E, one object pose X_p = object2base per
+*placement* p, one gripper pose G_i = gripper2base per trial. A placement is a run of trials
+during which the object did not move (``GraspObservations.placement``; by default every trial
+is its own placement). Factors:
+
+- a prior on E at the identity (``extrinsic_sigma``);
+- a kinematic prior on each G_i at the measured ``gripper2base`` (``kinematic_sigma``);
+- a vision factor per trial with a measurement: ``Log(object2cam^-1 inv(cam2base_tf E) X_p)``
+  (``vision_sigma``), a :class:`gtsam.CustomFactor` with analytic Jacobians;
+- a marker factor per trial with a gripper observation, the same with G_i
+  (``marker_sigma``).
+
+Vision and marker factors are robust (Huber on the norm of the 6-D whitened residual, which
+is how gtsam's ``noiseModel.Robust`` applies the m-estimator) unless ``robust="none"``.
+Initial values: E from the medoid of the corrections the markers imply (identity without
+markers), each X_p from the medoid of its views composed with that E, G_i as measured; a
+medoid, not the first view, so one gross outlier does not seed the solve. The marginals
+are those of the robust problem at the solution: Huber's weight (k / norm below 1 for
+inliers whose 6-D norm exceeds k = 1.345, i.e. most of them) makes the covariances
+conservative, with a mean NEES of about 4-6 instead of 6 when the sigmas match the noise.
+A factor is flagged when its whitened norm exceeds ``outlier_threshold``; for a correctly
+specified 6-D Gaussian, 3.0 flags about 17% of inliers (4.1 would flag 1%); the default
+sigmas are wider than typical noise, which makes 3.0 flag few inliers in practice.
+
+What the data can and cannot tell
+---------------------------------
+- The markers observe E directly (``G_i`` is known tightly from kinematics), so with them
+  the shared bias is removed. Without them E is only seen through the differences between
+  views of one placement, which is weak for a head that barely moves, and E stays near its
+  prior: the refined grasps then keep (nearly) the naive composition's bias.
+- A placement seen once has one vision factor and nothing to check it against: its
+  residual is zero and a gross vision outlier there can be neither detected nor corrected.
+  Outliers are caught in placements with three or more views.
+
+Conventions
+-----------
+Tangent vectors, sigmas and covariances are ordered [rotation (rad), translation (m)] as in
+gtsam. A covariance of a pose T is that of the right perturbation xi in ``T_true = T exp(xi)``
+(equivalently ``T = T_true exp(-xi)``): both parts are expressed in T's own (child) frame,
+i.e. for ``gripper2object`` in the gripper frame. ``exp`` is the SE(3) exponential (gtsam's
+``Pose3.Expmap``, whose chart gtsam 4.3 uses for ``retract``). The covariance of
+``gripper2object = X^-1 G`` comes from the joint marginal of (X_p, G_i) through
+``d(gripper2object) = [-Ad(gripper2object^-1), I] [dX; dG]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from edgeparts.errors import Choice, InputError
+from edgeparts.geometry import (
+    check_count,
+    check_rng,
+    check_scalar,
+    check_transforms,
+    invert_transforms,
+    matrix_from_rotvec,
+    random_directions,
+    rotvec_from_matrix,
+)
+
+__all__ = [
+    "GraspObservations",
+    "RefineSettings",
+    "RefinedGrasps",
+    "RobustLoss",
+    "grasp_errors",
+    "naive_grasps",
+    "nees",
+    "refine_grasps",
+    "se3_exp",
+    "se3_log",
+    "simulate_observations",
+]
+
+
+class RobustLoss(Choice):
+    """Loss on the vision and marker factors: Huber, or plain least squares."""
+
+    HUBER = "huber"
+    NONE = "none"
+
+    @classmethod
+    def _names(cls) -> tuple[str, str]:
+        return ("robust loss", "losses")
+
+
+# --------------------------------------------------------------------------- SE(3) helpers
+
+
+def _hat(w: np.ndarray) -> np.ndarray:
+    """Skew matrices of (..., 3) vectors."""
+    W = np.zeros((*w.shape[:-1], 3, 3))
+    W[..., 0, 1], W[..., 0, 2], W[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    W[..., 1, 0], W[..., 2, 0], W[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return W
+
+
+def se3_exp(xi) -> np.ndarray:
+    """SE(3) exponential of tangent vectors [rotation, translation] (gtsam's Pose3.Expmap).
+
+    Parameters
+    ----------
+    xi : array_like of shape (..., 6), [rad, m]
+
+    Returns
+    -------
+    ndarray of shape (..., 4, 4)
+    """
+    xi = np.asarray(xi, dtype=np.float64)
+    w, v = xi[..., :3], xi[..., 3:]
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    W = _hat(w)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    b = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
+    c = np.where(small, 1 / 6 - th**2 / 120, (ths - np.sin(ths)) / ths**3)
+    V = np.eye(3) + b * W + c * (W @ W)
+    T = np.zeros((*xi.shape[:-1], 4, 4))
+    T[..., :3, :3] = matrix_from_rotvec(w)
+    T[..., :3, 3] = (V @ v[..., None])[..., 0]
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def se3_log(T) -> np.ndarray:
+    """SE(3) logarithm (gtsam's Pose3.Logmap), the inverse of :func:`se3_exp`.
+
+    Parameters
+    ----------
+    T : array_like of shape (..., 4, 4), rigid, metres
+
+    Returns
+    -------
+    ndarray of shape (..., 6), [rotation (rad, angle in [0, pi]), translation (m)]
+    """
+    T = np.asarray(T, dtype=np.float64)
+    w = rotvec_from_matrix(T[..., :3, :3])
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    W = _hat(w)
+    small = th < 1e-6
+    ths = np.where(small, 1.0, th)
+    # V^-1 = I - W/2 + (1/th^2 - (1 + cos th) / (2 th sin th)) W^2; 1/12 at th -> 0.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = 1 / ths**2 - (1 + np.cos(ths)) / (2 * ths * np.sin(ths))
+    d = np.where(small, 1 / 12 + th**2 / 720, np.nan_to_num(d, nan=1 / np.pi**2))
+    Vinv = np.eye(3) - 0.5 * W + d * (W @ W)
+    return np.concatenate([w, (Vinv @ T[..., :3, 3, None])[..., 0]], axis=-1)
+
+
+def _adjoint(T: np.ndarray) -> np.ndarray:
+    """Adjoint maps (..., 6, 6) of (..., 4, 4) poses in gtsam's [rotation, translation] order."""
+    R, t = T[..., :3, :3], T[..., :3, 3]
+    A = np.zeros((*T.shape[:-2], 6, 6))
+    A[..., :3, :3] = R
+    A[..., 3:, 3:] = R
+    A[..., 3:, :3] = _hat(t) @ R
+    return A
+
+
+def _pose3(T: np.ndarray) -> gtsam.Pose3:
+    return gtsam.Pose3(np.ascontiguousarray(T, dtype=np.float64))
+
+
+# --------------------------------------------------------------------------- value objects
+
+
+def _check_sigma(name: str, value: object, *, allow_zero: bool = False) -> tuple[float, float]:
+    """A (rotation rad, translation m) pair of positive (or >= 0) finite numbers."""
+    if not isinstance(value, tuple | list) or len(value) != 2:
+        msg = f"Expected {name} to be a pair (rotation rad, translation m), got {value!r}."
+        raise InputError(msg)
+    return (
+        check_scalar(f"{name}[0]", value[0], "radians", allow_zero=allow_zero),
+        check_scalar(f"{name}[1]", value[1], "metres", allow_zero=allow_zero),
+    )
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Noise models and solver options of :func:`refine_grasps`.
+
+    Parameters
+    ----------
+    kinematic_sigma : (float, float), (rad, m)
+        Standard deviation of the forward-kinematics gripper pose, per axis.
+    vision_sigma : (float, float), (rad, m)
+        Of an inlying vision estimate of the object in the camera.
+    marker_sigma : (float, float), (rad, m)
+        Of an inlying tracker observation of the gripper in the camera.
+    extrinsic_sigma : (float, float), (rad, m)
+        Of the prior on the camera mounting correction E (at the identity).
+    robust : RobustLoss or str
+        "huber" (default) or "none" (plain least squares).
+    huber_k : float
+        Huber threshold on the norm of a factor's 6-D whitened residual.
+    outlier_threshold : float
+        Whitened residual norm above which a vision or marker factor is flagged.
+    max_iterations : int
+        Levenberg-Marquardt iterations at most.
+    """
+
+    kinematic_sigma: tuple[float, float] = (0.004, 0.002)
+    vision_sigma: tuple[float, float] = (0.03, 0.005)
+    marker_sigma: tuple[float, float] = (0.02, 0.003)
+    extrinsic_sigma: tuple[float, float] = (0.1, 0.05)
+    robust: RobustLoss = RobustLoss.HUBER
+    huber_k: float = 1.345
+    outlier_threshold: float = 3.0
+    max_iterations: int = 100
+
+    def __post_init__(self) -> None:
+        for name in ("kinematic_sigma", "vision_sigma", "marker_sigma", "extrinsic_sigma"):
+            object.__setattr__(self, name, _check_sigma(name, getattr(self, name)))
+        object.__setattr__(self, "robust", RobustLoss.parse(self.robust))
+        object.__setattr__(self, "huber_k", check_scalar("huber_k", self.huber_k, "whitened"))
+        threshold = check_scalar("outlier_threshold", self.outlier_threshold, "whitened")
+        object.__setattr__(self, "outlier_threshold", threshold)
+        object.__setattr__(
+            self, "max_iterations", check_count(self.max_iterations, "max_iterations")
+        )
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=a.dtype)
+    a.setflags(write=False)
+    return a
+
+
+def _optional_transforms(value: object, name: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 4, 4) transforms where rows entirely NaN are missing; returns (array, present)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        msg = f"Expected {name} to be a numeric array of shape ({n}, 4, 4), got {type(value)}."
+        raise InputError(msg) from err
+    if arr.shape != (n, 4, 4):
+        msg = f"Expected {name} with shape ({n}, 4, 4), one per trial, got {arr.shape}."
+        raise InputError(msg)
+    finite = np.isfinite(arr).reshape(n, -1)
+    present = finite.all(axis=1)
+    partial = ~present & finite.any(axis=1)
+    if partial.any():
+        row = int(np.argmax(partial))
+        msg = (
+            f"Expected each row of {name} to be finite or entirely NaN (missing), "
+            f"got a partly NaN transform at row {row}."
+        )
+        raise InputError(msg)
+    if present.any():
+        check_transforms(arr[present], f"{name} (present rows)")
+    return arr, np.asarray(present, dtype=bool)
+
+
+@dataclass(frozen=True, eq=False)
+class GraspObservations:
+    """What the robot logged per grasp trial (n trials).
+
+    Parameters
+    ----------
+    gripper2base : array_like of shape (n, 4, 4), metres
+        Forward-kinematics gripper pose when the hand closed; finite, rigid.
+    object2cam : array_like of shape (n, 4, 4), metres
+        Vision estimate of the object in the (left) camera at the trial's view time; a row
+        entirely NaN means no estimate.
+    cam2base_view : array_like of shape (n, 4, 4), metres
+        The camera's tf pose at view time; may be NaN only where ``object2cam`` is.
+    gripper2cam : array_like of shape (n, 4, 4) or None, metres
+        Tracker observation of the gripper in the camera at close time; NaN rows missing.
+    cam2base_close : array_like of shape (n, 4, 4) or None, metres
+        The camera's tf pose at close time; given exactly when ``gripper2cam`` is, and may be
+        NaN only where it is.
+    placement : array_like of shape (n,), int, or None
+        Trials with the same label share one object pose (the object did not move between
+        them). None: every trial is its own placement.
+
+    Attributes
+    ----------
+    has_vision, has_marker : ndarray of shape (n,), bool
+        Which trials have a vision estimate / a gripper observation (derived). After
+        construction ``placement`` is always an (n,) int64 array. All arrays are read-only.
+    """
+
+    gripper2base: np.ndarray
+    object2cam: np.ndarray
+    cam2base_view: np.ndarray
+    gripper2cam: np.ndarray | None = None
+    cam2base_close: np.ndarray | None = None
+    placement: np.ndarray | None = None
+    has_vision: np.ndarray = field(init=False, repr=False)
+    has_marker: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        G = check_transforms(self.gripper2base, "gripper2base")
+        n = G.shape[0]
+        if n == 0:
+            msg = "Expected gripper2base with at least one trial, got shape (0, 4, 4)."
+            raise InputError(msg)
+        Z, has_vision = _optional_transforms(self.object2cam, "object2cam", n)
+        C, c_ok = _optional_transforms(self.cam2base_view, "cam2base_view", n)
+        if (has_vision & ~c_ok).any():
+            row = int(np.argmax(has_vision & ~c_ok))
+            msg = f"Expected cam2base_view to be finite where object2cam is, got NaN at row {row}."
+            raise InputError(msg)
+        if (self.gripper2cam is None) != (self.cam2base_close is None):
+            msg = "Expected gripper2cam and cam2base_close both given or both None."
+            raise InputError(msg)
+        has_marker = np.zeros(n, dtype=bool)
+        M = Cc = None
+        if self.gripper2cam is not None:
+            M, has_marker = _optional_transforms(self.gripper2cam, "gripper2cam", n)
+            Cc, cc_ok = _optional_transforms(self.cam2base_close, "cam2base_close", n)
+            if (has_marker & ~cc_ok).any():
+                row = int(np.argmax(has_marker & ~cc_ok))
+                msg = (
+                    f"Expected cam2base_close to be finite where gripper2cam is, "
+                    f"got NaN at row {row}."
+                )
+                raise InputError(msg)
+        if self.placement is None:
+            labels = np.arange(n, dtype=np.int64)
+        else:
+            labels = np.asarray(self.placement)
+            if labels.shape != (n,) or labels.dtype.kind not in "iu":
+                msg = (
+                    f"Expected placement to be integer labels with shape ({n},), "
+                    f"got {labels.dtype} {labels.shape}."
+                )
+                raise InputError(msg)
+            labels = labels.astype(np.int64)
+        values: dict[str, np.ndarray | None] = {
+            "gripper2base": G,
+            "object2cam": Z,
+            "cam2base_view": C,
+            "placement": labels,
+        }
+        values |= {"gripper2cam": M, "cam2base_close": Cc}
+        values |= {"has_vision": has_vision, "has_marker": has_marker}
+        for name, value in values.items():
+            object.__setattr__(self, name, None if value is None else _readonly(value))
+
+    @property
+    def n(self) -> int:
+        """Number of trials."""
+        return int(self.gripper2base.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class RefinedGrasps:
+    """The refined grasps and what the solver found (n trials); NaN where not observable.
+
+    Attributes
+    ----------
+    gripper2object : ndarray of shape (n, 4, 4), metres
+    covariance : ndarray of shape (n, 6, 6), [rad^2, m^2]
+        Of ``gripper2object``, right perturbation in the gripper frame (module docstring).
+    object2base, gripper2base : ndarray of shape (n, 4, 4), metres
+    extrinsic : ndarray of shape (4, 4), metres
+        E, with true cam2base = cam2base_tf @ E.
+    extrinsic_covariance : ndarray of shape (6, 6), [rad^2, m^2]
+    vision_outlier, marker_outlier : ndarray of shape (n,), bool
+        Whitened residual above ``outlier_threshold`` (False where there is no factor).
+    observable : ndarray of shape (n,), bool
+        False when the trial's placement has no vision measurement at all.
+    vision_residual, marker_residual : ndarray of shape (n,)
+        Whitened residual norms at the solution (base noise model, before the robust
+        weight); NaN where there is no factor.
+    iterations : int
+    initial_error, final_error : float
+        Graph error (robust cost) at the initial values and at the solution.
+    """
+
+    gripper2object: np.ndarray
+    covariance: np.ndarray
+    object2base: np.ndarray
+    gripper2base: np.ndarray
+    extrinsic: np.ndarray
+    extrinsic_covariance: np.ndarray
+    vision_outlier: np.ndarray
+    marker_outlier: np.ndarray
+    observable: np.ndarray
+    vision_residual: np.ndarray
+    marker_residual: np.ndarray
+    iterations: int
+    initial_error: float
+    final_error: float
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if isinstance(value, np.ndarray):
+                object.__setattr__(self, name, _readonly(value))
+
+
+# --------------------------------------------------------------------------- the graph
+
+
+def _camera_factor(
+    noise: gtsam.noiseModel.Base,
+    key_e: int,
+    key_t: int,
+    cam2base_tf: np.ndarray,
+    measured: np.ndarray,
+) -> gtsam.CustomFactor:
+    """Factor on (E, T): ``Log(measured^-1 inv(cam2base_tf E) T)`` with analytic Jacobians."""
+    base2cam_tf = _pose3(cam2base_tf).inverse()
+    meas = _pose3(measured)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        E = values.atPose3(this.keys()[0])
+        T = values.atPose3(this.keys()[1])
+        y = base2cam_tf.compose(T)  # d y / d T = I (right perturbations)
+        He, Hy = np.zeros((6, 6), order="F"), np.zeros((6, 6), order="F")
+        predicted = E.between(y, He, Hy)
+        Hl = np.zeros((6, 6), order="F")
+        err = meas.localCoordinates(predicted, None, Hl)
+        if H is not None:
+            H[0] = Hl @ He
+            H[1] = Hl @ Hy
+        return err
+
+    return gtsam.CustomFactor(noise, [key_e, key_t], error)
+
+
+def _medoid(poses: np.ndarray, sigma: tuple[float, float]) -> np.ndarray:
+    """The pose of (k, 4, 4) with the smallest summed whitened distance to the others."""
+    rel = invert_transforms(poses)[:, None] @ poses[None, :]
+    d = np.linalg.norm(se3_log(rel) / np.repeat(sigma, 3), axis=-1)
+    return poses[int(np.argmin(d.sum(axis=1)))]
+
+
+def _noise(sigma: tuple[float, float], robust: RobustLoss | None, k: float):
+    base = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigma, dtype=np.float64), 3))
+    if robust is None or robust is RobustLoss.NONE:
+        return base
+    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k), base)
+
+
+def naive_grasps(obs: GraspObservations) -> np.ndarray:
+    """The naive composition ``inv(cam2base_view @ object2cam) @ gripper2base``.
+
+    Parameters
+    ----------
+    obs : GraspObservations
+
+    Returns
+    -------
+    ndarray of shape (n, 4, 4), metres
+        NaN for trials without a vision measurement.
+    """
+    out = np.full((obs.n, 4, 4), np.nan)
+    v = obs.has_vision
+    if v.any():
+        object2base = obs.cam2base_view[v] @ obs.object2cam[v]
+        out[v] = invert_transforms(object2base) @ obs.gripper2base[v]
+    return out
+
+
+def refine_grasps(obs: GraspObservations, settings: RefineSettings | None = None) -> RefinedGrasps:
+    """Refine the object-relative grasps with the factor graph of the module docstring.
+
+    Parameters
+    ----------
+    obs : GraspObservations
+    settings : RefineSettings or None
+        None: the defaults.
+
+    Returns
+    -------
+    RefinedGrasps
+
+    Raises
+    ------
+    InputError
+        If no trial has a vision measurement (nothing relates the grasps to the object).
+    """
+    s = RefineSettings() if settings is None else settings
+    if not isinstance(s, RefineSettings):
+        msg = f"Expected settings to be a RefineSettings or None, got {type(s).__name__}."
+        raise InputError(msg)
+    n = obs.n
+    if not obs.has_vision.any():
+        msg = f"Expected at least one trial with a vision measurement (object2cam), got 0 of {n}."
+        raise InputError(msg)
+    given = np.arange(n) if obs.placement is None else obs.placement  # set by __post_init__
+    labels, trial_place = np.unique(given, return_inverse=True)
+    seen = np.zeros(len(labels), dtype=bool)
+    seen[trial_place[obs.has_vision]] = True
+    observable = seen[trial_place]
+
+    key_e = gtsam.symbol("e", 0)
+    key_x = [gtsam.symbol("x", p) for p in range(len(labels))]
+    key_g = [gtsam.symbol("g", i) for i in range(n)]
+    graph = gtsam.NonlinearFactorGraph()
+    initial = gtsam.Values()
+
+    # E: a prior at the identity; start from the medoid of the marker-implied corrections.
+    graph.add(gtsam.PriorFactorPose3(key_e, gtsam.Pose3(), _noise(s.extrinsic_sigma, None, 0)))
+    m = obs.has_marker
+    M, Cc = obs.gripper2cam, obs.cam2base_close  # not None wherever m is True
+    E0 = np.eye(4)
+    if M is not None and Cc is not None and m.any():
+        implied = invert_transforms(Cc[m]) @ obs.gripper2base[m]
+        E0 = _medoid(implied @ invert_transforms(M[m]), s.marker_sigma)
+    initial.insert(key_e, _pose3(E0))
+
+    kin = _noise(s.kinematic_sigma, None, 0)
+    for i in range(n):
+        graph.add(gtsam.PriorFactorPose3(key_g[i], _pose3(obs.gripper2base[i]), kin))
+        initial.insert(key_g[i], _pose3(obs.gripper2base[i]))
+
+    vis = _noise(s.vision_sigma, s.robust, s.huber_k)
+    factors: list[gtsam.CustomFactor] = []  # vision and marker factors, for residuals
+    vision_factor = np.full(n, -1)
+    x0 = obs.cam2base_view[obs.has_vision] @ E0 @ obs.object2cam[obs.has_vision]
+    vis_place = trial_place[obs.has_vision]
+    for p in np.flatnonzero(seen).tolist():
+        initial.insert(key_x[p], _pose3(_medoid(x0[vis_place == p], s.vision_sigma)))
+    for i in np.flatnonzero(obs.has_vision).tolist():
+        vision_factor[i] = len(factors)
+        Ci, Zi = obs.cam2base_view[i], obs.object2cam[i]
+        factors.append(_camera_factor(vis, key_e, key_x[trial_place[i]], Ci, Zi))
+        graph.add(factors[-1])
+    mk = _noise(s.marker_sigma, s.robust, s.huber_k)
+    marker_factor = np.full(n, -1)
+    if M is not None and Cc is not None:
+        for i in np.flatnonzero(m).tolist():
+            marker_factor[i] = len(factors)
+            factors.append(_camera_factor(mk, key_e, key_g[i], Cc[i], M[i]))
+            graph.add(factors[-1])
+
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(s.max_iterations)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
+    result = optimizer.optimize()
+    marginals = gtsam.Marginals(graph, result)
+
+    E = result.atPose3(key_e).matrix()
+    G = np.stack([result.atPose3(k).matrix() for k in key_g])
+    X = np.full((n, 4, 4), np.nan)
+    for i in np.flatnonzero(observable).tolist():
+        X[i] = result.atPose3(key_x[trial_place[i]]).matrix()
+    g2o = np.full((n, 4, 4), np.nan)
+    cov = np.full((n, 6, 6), np.nan)
+    idx = np.flatnonzero(observable)
+    g2o[idx] = invert_transforms(X[idx]) @ G[idx]
+    for i in idx.tolist():
+        joint = marginals.jointMarginalCovariance([key_x[trial_place[i]], key_g[i]])
+        kx, kg = key_x[trial_place[i]], key_g[i]
+        S = np.block([[joint.at(kx, kx), joint.at(kx, kg)], [joint.at(kg, kx), joint.at(kg, kg)]])
+        J = np.hstack([-_adjoint(invert_transforms(g2o[i])), np.eye(6)])
+        cov[i] = J @ S @ J.T
+
+    def residuals(index: np.ndarray, sigma: tuple[float, float]) -> np.ndarray:
+        out = np.full(n, np.nan)
+        sig = np.repeat(sigma, 3)
+        for i in np.flatnonzero(index >= 0).tolist():
+            err = factors[int(index[i])].unwhitenedError(result)
+            out[i] = float(np.linalg.norm(np.asarray(err) / sig))
+        return out
+
+    vres = residuals(vision_factor, s.vision_sigma)
+    mres = residuals(marker_factor, s.marker_sigma)
+    with np.errstate(invalid="ignore"):
+        vout, mout = vres > s.outlier_threshold, mres > s.outlier_threshold
+    return RefinedGrasps(
+        gripper2object=g2o,
+        covariance=cov,
+        object2base=X,
+        gripper2base=G,
+        extrinsic=E,
+        extrinsic_covariance=marginals.marginalCovariance(key_e),
+        vision_outlier=vout,
+        marker_outlier=mout,
+        observable=observable,
+        vision_residual=vres,
+        marker_residual=mres,
+        iterations=int(optimizer.iterations()),
+        initial_error=float(graph.error(initial)),
+        final_error=float(graph.error(result)),
+    )
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def _pair(estimate: object, truth: object, name: str) -> tuple[np.ndarray, np.ndarray]:
+    est = np.asarray(estimate, dtype=np.float64)
+    tru = check_transforms(truth, "truth")
+    if est.shape != tru.shape:
+        msg = f"Expected {name} with the shape of truth {tru.shape}, got {est.shape}."
+        raise InputError(msg)
+    return est, tru
+
+
+def grasp_errors(estimate, truth) -> tuple[np.ndarray, np.ndarray]:
+    """Translation and rotation errors of estimated grasps.
+
+    Parameters
+    ----------
+    estimate : array_like of shape (n, 4, 4), metres
+        NaN rows (not observable) give NaN errors.
+    truth : array_like of shape (n, 4, 4), metres
+
+    Returns
+    -------
+    translation : ndarray of shape (n,), metres
+        Distance between the estimated and true gripper positions.
+    rotation : ndarray of shape (n,), radians
+        Angle of ``R_truth^T R_estimate``.
+    """
+    est, tru = _pair(estimate, truth, "estimate")
+    trans = np.linalg.norm(est[:, :3, 3] - tru[:, :3, 3], axis=-1)
+    R = np.swapaxes(tru[:, :3, :3], -1, -2) @ est[:, :3, :3]
+    cos = (np.trace(R, axis1=-2, axis2=-1) - 1) / 2
+    return trans, np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def nees(estimate, covariance, truth) -> np.ndarray:
+    """Normalised estimation error squared, ``xi^T covariance^-1 xi``, xi = Log(est^-1 truth).
+
+    Parameters
+    ----------
+    estimate : array_like of shape (n, 4, 4), metres
+    covariance : array_like of shape (n, 6, 6), [rad^2, m^2]
+        Right perturbation of the estimate, [rotation, translation] (module docstring).
+    truth : array_like of shape (n, 4, 4), metres
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        Chi-square with 6 degrees of freedom for a consistent estimator; NaN rows stay NaN.
+    """
+    est, tru = _pair(estimate, truth, "estimate")
+    cov = np.asarray(covariance, dtype=np.float64)
+    if cov.shape != (est.shape[0], 6, 6):
+        msg = f"Expected covariance with shape ({est.shape[0]}, 6, 6), got {cov.shape}."
+        raise InputError(msg)
+    out = np.full(est.shape[0], np.nan)
+    ok = np.isfinite(est).all(axis=(1, 2)) & np.isfinite(cov).all(axis=(1, 2))
+    if ok.any():
+        xi = se3_log(invert_transforms(est[ok]) @ tru[ok])
+        out[ok] = np.einsum("ni,ni->n", xi, np.linalg.solve(cov[ok], xi[..., None])[..., 0])
+    return out
+
+
+# --------------------------------------------------------------------------- simulation
+
+
+def _perturb(T: np.ndarray, sigma: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
+    """``T exp(xi)`` with xi Gaussian, per-axis sigmas (rad, m)."""
+    xi = rng.normal(size=(T.shape[0], 6)) * np.repeat(np.asarray(sigma, dtype=np.float64), 3)
+    return T @ se3_exp(xi)
+
+
+def _gross(n: int, rng: np.random.Generator) -> np.ndarray:
+    """Gross errors: 3-10 cm and 10-45 degrees about random directions."""
+    xi = np.zeros((n, 6))
+    xi[:, :3] = random_directions(n, rng) * rng.uniform(math.radians(10), math.radians(45), (n, 1))
+    xi[:, 3:] = random_directions(n, rng) * rng.uniform(0.03, 0.10, (n, 1))
+    return se3_exp(xi)
+
+
+def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """cam2base (n, 4, 4) of optical frames (z forward, y down) at eye looking at target."""
+    z = target - eye
+    z /= np.linalg.norm(z, axis=-1, keepdims=True)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    T = np.zeros((eye.shape[0], 4, 4))
+    T[:, :3, :3] = np.stack([x, np.cross(z, x), z], axis=-1)
+    T[:, :3, 3] = eye
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def simulate_observations(
+    n: int,
+    rng: np.random.Generator,
+    *,
+    outlier_fraction: float = 0.2,
+    extrinsic: tuple[float, float] = (math.radians(1.0), 0.01),
+    with_markers: bool = True,
+    trials_per_placement: int = 4,
+    kinematic_noise: tuple[float, float] = (math.radians(0.2), 0.001),
+    vision_noise: tuple[float, float] = (math.radians(1.5), 0.003),
+    marker_noise: tuple[float, float] = (math.radians(1.0), 0.002),
+    marker_outlier_fraction: float | None = None,
+    missing_fraction: float = 0.0,
+) -> tuple[GraspObservations, dict[str, np.ndarray]]:
+    """Simulate a grasp exploration under the measurement model of the module docstring.
+
+    Objects stand upright at random positions and yaws on a table in front of the robot
+    (x 0.45-0.75 m, y +-0.25 m); each placement lasts ``trials_per_placement`` trials. A
+    head camera about 0.85 m from the object looks at it at view time and at the gripper at
+    close time, from a slightly different pose each time (2 cm, 3 cm aim jitter). Grasps
+    approach the object centre from 6-12 cm above the table with a random roll.
+
+    Parameters
+    ----------
+    n : int
+        Trials.
+    rng : numpy.random.Generator
+    outlier_fraction : float
+        Probability that a vision estimate is a gross outlier (3-10 cm, 10-45 deg).
+    extrinsic : (float, float), (rad, m)
+        Magnitudes of the camera mounting error E (random axis and direction).
+    with_markers : bool
+        Simulate the gripper tracker (``gripper2cam``, ``cam2base_close``).
+    trials_per_placement : int
+    kinematic_noise, vision_noise, marker_noise : (float, float), (rad, m)
+        Per-axis standard deviations of right-perturbation noise; zeros allowed.
+    marker_outlier_fraction : float or None
+        Probability of a gross tracker outlier; None: half of ``outlier_fraction``.
+    missing_fraction : float
+        Probability that a vision estimate is missing (NaN).
+
+    Returns
+    -------
+    observations : GraspObservations
+    truth : dict of ndarray
+        "gripper2object", "object2base", "gripper2base" (n, 4, 4); "extrinsic" (4, 4);
+        "cam2base_view", "cam2base_close" (true camera poses, (n, 4, 4)); "vision_outlier",
+        "marker_outlier", "vision_missing" (n,) bool; "placement" (n,) int.
+    """
+    n = check_count(n)
+    rng = check_rng(rng)
+    k = check_count(trials_per_placement, "trials_per_placement")
+    kin, vis = (
+        _check_sigma("kinematic_noise", kinematic_noise, allow_zero=True),
+        _check_sigma("vision_noise", vision_noise, allow_zero=True),
+    )
+    mar = _check_sigma("marker_noise", marker_noise, allow_zero=True)
+    ext = _check_sigma("extrinsic", extrinsic, allow_zero=True)
+    fo = marker_outlier_fraction
+    fractions = {"outlier_fraction": outlier_fraction, "missing_fraction": missing_fraction}
+    fractions["marker_outlier_fraction"] = outlier_fraction / 2 if fo is None else fo
+    for name, value in fractions.items():
+        if not 0.0 <= float(value) <= 1.0:
+            msg = f"Expected {name} in [0, 1], got {value!r}."
+            raise InputError(msg)
+
+    placement = np.arange(n) // k
+    m = int(placement[-1]) + 1
+    yaw = rng.uniform(-np.pi, np.pi, m)
+    obj = np.zeros((m, 4, 4))
+    obj[:, 0, 0], obj[:, 0, 1], obj[:, 1, 0], obj[:, 1, 1] = (
+        np.cos(yaw),
+        -np.sin(yaw),
+        np.sin(yaw),
+        np.cos(yaw),
+    )
+    obj[:, 2, 2] = obj[:, 3, 3] = 1.0
+    obj[:, :3, 3] = np.stack(
+        [rng.uniform(0.45, 0.75, m), rng.uniform(-0.25, 0.25, m), np.full(m, 0.06)], axis=-1
+    )
+    object2base = obj[placement]
+
+    # Grasps: approach directions from above the table, 6-12 cm from the object centre.
+    d = random_directions(n, rng)
+    d[:, 2] = np.abs(d[:, 2]) * 0.8 + 0.2
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    z = -d
+    x = np.cross(z, random_directions(n, rng))
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    g2o = np.zeros((n, 4, 4))
+    g2o[:, :3, :3] = np.stack([x, np.cross(z, x), z], axis=-1)
+    g2o[:, :3, 3] = d * rng.uniform(0.06, 0.12, (n, 1))
+    g2o[:, 3, 3] = 1.0
+    gripper2base = object2base @ g2o
+
+    xi_e = np.concatenate(
+        [random_directions(1, rng)[0] * ext[0], random_directions(1, rng)[0] * ext[1]]
+    )
+    E = se3_exp(xi_e)
+    head = np.array([0.05, 0.0, 0.75])
+    cam_view = _look_at(
+        head + rng.normal(0, 0.02, (n, 3)), object2base[:, :3, 3] + rng.normal(0, 0.03, (n, 3))
+    )
+    cam_close = _look_at(
+        head + rng.normal(0, 0.02, (n, 3)), gripper2base[:, :3, 3] + rng.normal(0, 0.03, (n, 3))
+    )
+    E_inv = invert_transforms(E)
+
+    object2cam = _perturb(invert_transforms(cam_view) @ object2base, vis, rng)
+    v_out = rng.random(n) < fractions["outlier_fraction"]
+    object2cam[v_out] = object2cam[v_out] @ _gross(int(v_out.sum()), rng)
+    missing = rng.random(n) < fractions["missing_fraction"]
+    object2cam[missing] = np.nan
+    gripper2cam = cam2base_close = None
+    m_out = np.zeros(n, dtype=bool)
+    if with_markers:
+        gripper2cam = _perturb(invert_transforms(cam_close) @ gripper2base, mar, rng)
+        m_out = rng.random(n) < fractions["marker_outlier_fraction"]
+        gripper2cam[m_out] = gripper2cam[m_out] @ _gross(int(m_out.sum()), rng)
+        cam2base_close = cam_close @ E_inv
+    obs = GraspObservations(
+        gripper2base=_perturb(gripper2base, kin, rng),
+        object2cam=object2cam,
+        cam2base_view=cam_view @ E_inv,
+        gripper2cam=gripper2cam,
+        cam2base_close=cam2base_close,
+        placement=placement,
+    )
+    truth = {
+        "gripper2object": g2o,
+        "object2base": object2base,
+        "gripper2base": gripper2base,
+        "extrinsic": E,
+        "cam2base_view": cam_view,
+        "cam2base_close": cam_close,
+        "vision_outlier": v_out & ~missing,
+        "marker_outlier": m_out,
+        "vision_missing": missing,
+        "placement": placement,
+    }
+    return obs, truth
