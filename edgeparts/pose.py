@@ -37,6 +37,7 @@ __all__ = [
     "AlignmentOptions",
     "AlignmentResult",
     "PoseScorer",
+    "SearchChain",
     "align",
     "powered_pose_samples",
     "widened",
@@ -278,6 +279,69 @@ class AlignmentResult:
         return self.log_q
 
 
+@dataclass(frozen=True, eq=False)
+class SearchChain:
+    """One refined hypothesis of :func:`align`'s search, recorded with ``trace=``.
+
+    Attributes
+    ----------
+    hypothesis : int
+        Index of the point-pair hypothesis the chain started from.
+    votes : float
+        Its point-pair votes.
+    coarse_log_q : float
+        Its log q against the widened scene density that ranked the raw hypotheses.
+    poses : ndarray of shape (m, 4, 4)
+        Model-to-scene poses: the hypothesis, every ICP iterate, and the refined pose last.
+    log_q : ndarray of shape (m,)
+        Monte Carlo log q (Eq. 6) of each of ``poses``, with the search's own scorer.
+    support : float
+        Explained fractions of the refined pose, in [0, 2] (see ``AlignmentResult``).
+    mode : int
+        Index of the refined pose in ``AlignmentResult.poses``, or -1 if it was not returned
+        (a near-duplicate of a better pose, or beyond ``n_modes``).
+    """
+
+    hypothesis: int
+    votes: float
+    coarse_log_q: float
+    poses: np.ndarray
+    log_q: np.ndarray
+    support: float
+    mode: int
+
+
+def _search_chains(
+    scorer: PoseScorer,
+    chains: list[list[np.ndarray]],
+    picked: list[int],
+    votes: np.ndarray,
+    coarse: np.ndarray,
+    explained: np.ndarray,
+    mode_of: dict[int, int],
+) -> list[SearchChain]:
+    out = []
+    for j, (i, iterates) in enumerate(zip(picked, chains, strict=True)):
+        poses = np.array(iterates)
+        u, _, vt = np.linalg.svd(poses[:, :3, :3])  # score proper rotations
+        poses[:, :3, :3] = u @ vt
+        poses.flags.writeable = False
+        log_q = scorer.log_q(poses)
+        log_q.flags.writeable = False
+        out.append(
+            SearchChain(
+                hypothesis=int(i),
+                votes=float(votes[i]),
+                coarse_log_q=float(coarse[i]),
+                poses=poses,
+                log_q=log_q,
+                support=float(explained[j]),
+                mode=mode_of.get(j, -1),
+            )
+        )
+    return out
+
+
 def _rms_radius(points: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((points - points.mean(0)) ** 2, axis=1))))
 
@@ -315,12 +379,19 @@ def refine_icp(
     start_distance: float,
     end_distance: float,
     iterations: int,
+    iterates: list[np.ndarray] | None = None,
 ) -> np.ndarray:
     """Robust ICP from ``pose``: point-to-plane (directed normals) or point-to-line (axial edges).
 
     Correspondences are nearest scene points within a distance that shrinks geometrically
     from ``start_distance`` to ``end_distance`` (metres), with directions within 45 degrees;
     each Gauss-Newton step solves the 6x6 normal equations with Huber weights.
+
+    Parameters
+    ----------
+    iterates : list, optional
+        If given, receives the (4, 4) pose before the first step, after every step (its
+        rotation block not yet re-orthonormalised) and the returned pose, in order.
 
     Returns
     -------
@@ -329,6 +400,8 @@ def refine_icp(
     """
     R = pose[:3, :3].copy()
     t = pose[:3, 3].copy()
+    if iterates is not None:
+        iterates.append(np.array(pose, dtype=np.float64, copy=True))
     cos_max = math.cos(math.radians(45.0))
     ratio = (end_distance / start_distance) ** (1.0 / max(iterations - 1, 1))
     eye = np.eye(3)
@@ -371,12 +444,18 @@ def refine_icp(
         dR = geometry.matrix_from_rotvec(delta[:3])
         R = dR @ R
         t = dR @ t + delta[3:]
+        if iterates is not None:
+            step = np.eye(4)
+            step[:3, :3], step[:3, 3] = R, t
+            iterates.append(step)
         if np.linalg.norm(delta[:3]) < 1e-7 and np.linalg.norm(delta[3:]) < 1e-7:
             break
     u, _, vt = np.linalg.svd(R)
     out = np.eye(4)
     out[:3, :3] = u @ vt
     out[:3, 3] = t
+    if iterates is not None:
+        iterates.append(out.copy())
     return out
 
 
@@ -525,6 +604,7 @@ def align(
     rng: np.random.Generator,
     options: AlignmentOptions | None = None,
     viewpoint: np.ndarray | None = None,
+    trace: list[SearchChain] | None = None,
 ) -> AlignmentResult:
     """Find the modes of the pose density of ``model`` in ``scene``.
 
@@ -541,6 +621,11 @@ def align(
         Where the camera that saw a partial ``scene`` stood, in the scene frame (the origin
         if the scene is in the camera's frame). Candidate poses are then also judged by the
         model surfaces the camera should have seen (see ``_explained``).
+    trace : list, optional
+        If given, receives one :class:`SearchChain` per refined hypothesis, in the order they
+        were refined: its ICP iterates and their log q, for replays
+        (:func:`edgeparts.viz.log_alignment`). Tracing scores every iterate, which costs
+        extra evaluations of q but draws no random numbers, so the result is unchanged.
 
     Returns
     -------
@@ -605,6 +690,7 @@ def align(
     order = np.array(merged)
     picked = _distinct(hypotheses, order, step, opts.angle_step, opts.n_refine)
     # ICP on a subsample of the model, against the scene's kernel centres.
+    chains: list[list[np.ndarray]] | None = None if trace is None else [[] for _ in picked]
     refined = np.array(
         [
             refine_icp(
@@ -618,8 +704,9 @@ def align(
                 start_distance=2.0 * step,
                 end_distance=end,
                 iterations=opts.icp_iterations,
+                iterates=None if chains is None else chains[j],
             )
-            for i in picked
+            for j, i in enumerate(picked)
         ]
     )
     log_q = scorer.log_q(refined)
@@ -644,6 +731,12 @@ def align(
     by_support = view is not None or diameter >= 0.5 * scene_diameter
     order = np.lexsort((-log_q, -explained)) if by_support else np.lexsort((-explained, -log_q))
     keep = _distinct(refined, order, step / 2.0, math.radians(4.0), opts.n_modes)
+    if trace is not None and chains is not None:
+        trace.extend(
+            _search_chains(
+                scorer, chains, picked, votes, coarse, explained, {k: r for r, k in enumerate(keep)}
+            )
+        )
     poses, log_q, support = refined[keep], log_q[keep], explained[keep]
     finite = np.isfinite(log_q)
     weights = np.zeros(len(log_q))

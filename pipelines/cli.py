@@ -27,6 +27,7 @@ COMMANDS = (
     "experiment",
     "info",
     "export",
+    "replay",
 )
 
 

@@ -10,7 +10,9 @@ chart of Table III and experiment.json (every parameter and seed) to --output; w
 --dynamic N, N planner and N transferred grasps per object are replayed with dynamics (lift
 and shake) into table_dynamic.md, a second opinion on epsilon. Rerunning
 the same command resumes from the checkpoints in OUTPUT/checkpoints/ and reproduces the
-numbers exactly.
+numbers exactly. With --rrd PATH, also writes a rerun recording of the run: the training
+models, and per fold the held-out object, its best part and the executed transferred
+grasps (K = 1) coloured by success (docs/replay.md).
 
 Example:
   edgeparts experiment paper-sim -o paper_sim --workers 2 --seed 0
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from edgeparts.errors import InputError
 
@@ -56,6 +59,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     e.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
     e.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
+    e.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording")
+
+
+def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
+    """Write a rerun recording of a finished paper-sim run in ``output`` to ``rrd``.
+
+    Training models (``world/objects``) and, per fold (``fold`` timeline), the held-out
+    object, the best part of its dictionary and the executed K = 1 transferred grasps,
+    green where they succeeded (read back from ``checkpoints/transfer-k1-NAME``).
+    """
+    import numpy as np
+
+    from edgeparts import io, viz
+    from edgeparts.models import ObjectLibrary
+    from edgeparts.sim.simulate import load_batches
+
+    names = list(config.objects)
+    models = [io.load_model(output / "models" / f"{name}.npz") for name in names]
+    k = 1 if 1 in config.ks else min(config.ks)
+    key = {"command": "experiment paper-sim", "config": config.as_dict()}
+    with viz.open_recording(rrd, key=key, name="paper-sim") as stream:
+        viz.log_library(stream, ObjectLibrary(models))
+        x = 0.0
+        for i, (name, model) in enumerate(zip(names, models, strict=True)):
+            dictionary = io.load_dictionary(output / "dictionaries" / f"{name}.npz")
+            batch = load_batches(
+                output / "checkpoints" / f"transfer-k{k}-{name}", config.sim.threshold
+            )
+            offset = np.array([x, 0.0, -0.5])  # below the training models
+            viz.log_experiment_fold(
+                stream, i, model, dictionary[0], batch.requested, batch.success, offset=offset
+            )
+            x += 2.0 * model.diameter + 0.15
+    return rrd
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,6 +102,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.output.exists() and not args.output.is_dir():
         msg = f"--output {args.output} is a file; give a folder."
+        raise InputError(msg)
+    if args.rrd is not None and not args.rrd.parent.is_dir():
+        msg = f"Cannot write --rrd {args.rrd}: folder {args.rrd.parent} does not exist."
         raise InputError(msg)
     config = ExperimentConfig(
         objects=tuple(args.objects),
@@ -91,5 +131,8 @@ def run(args: argparse.Namespace) -> int:
     if args.dynamic:
         dynamic_check(config, args.output, n=args.dynamic, workers=args.workers)
         print((args.output / "table_dynamic.md").read_text(encoding="utf-8"))
+    if args.rrd is not None:
+        record_paper_sim(config, args.output, args.rrd)
+        print(f"wrote {args.rrd} (rerun recording)")
     print(f"wall time {result['wall_time_s']:.0f} s; tables, chart and JSON in {args.output}/")
     return 0

@@ -8,6 +8,9 @@ Each finished part is checkpointed in --checkpoint (default: OUTPUT.parts/ next 
 output), so an interrupted run resumes where it stopped when rerun with the same command;
 delete that folder to start over.
 
+With --rrd, also writes a rerun recording of the result: every object, the kept parts on
+their sources and the generality of every candidate on the part timeline (docs/replay.md).
+
 Example:
   edgeparts learn models/*.npz -o parts.npz --parts 100 --keep 10 --workers 2 --seed 0
 """
@@ -19,7 +22,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from edgeparts import io
+from edgeparts import io, viz
 from edgeparts.errors import EdgepartsError, InputError
 from edgeparts.parts import rank_parts
 
@@ -59,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="folder of finished parts; a rerun resumes from it (default OUTPUT.parts/)",
     )
+    parser.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording")
 
 
 def _check_paths(args: argparse.Namespace) -> Path:
@@ -69,6 +73,9 @@ def _check_paths(args: argparse.Namespace) -> Path:
             raise InputError(msg)
     if not args.output.parent.is_dir():
         msg = f"Cannot write {args.output}: folder {args.output.parent} does not exist."
+        raise InputError(msg)
+    if args.rrd is not None and not args.rrd.parent.is_dir():
+        msg = f"Cannot write --rrd {args.rrd}: folder {args.rrd.parent} does not exist."
         raise InputError(msg)
     if args.dedupe is not None and not 0 <= args.dedupe <= 1:
         msg = f"Expected --dedupe as a fraction in [0, 1], got {args.dedupe}."
@@ -111,6 +118,14 @@ def run(args: argparse.Namespace) -> int:
     rejected = ", ".join(f"{n} {r.value}" for r, n in report.rejections.most_common())
     print(f"rejected draws: {rejected or 'none'}")
     io.save_dictionary(args.output, dictionary)
+    if args.rrd is not None:
+        key = {
+            "command": "learn",
+            "models": [p.name for p in args.models],
+            **dict(dictionary.params),
+        }
+        viz.replay_ranking(args.rrd, library, dictionary, report, key=key)
+        print(f"wrote {args.rrd} (rerun recording)")
     print(report.table(top=args.keep))
     print(f"wrote {args.output} ({dictionary.k} of {len(report.ranked)} parts, c={dictionary.c:g})")
     return 0

@@ -6,6 +6,9 @@ the bandwidths, kernel and symmetry of the dictionary's first part. Writes grasp
 (schema edgeparts.grasps v1): positions (n, 3) m, quaternions (n, 4) wxyz in the object's
 frame, log_density (n,) of h_delta, and part (n,), the dictionary part of each grasp.
 
+With --rrd, also writes a rerun recording: the object, the grasps by the part they came
+from, each part's share of h_delta and the parts themselves (docs/replay.md).
+
 Example:
   edgeparts transfer --dictionary parts.npz --object cone.npz -o grasps.npz --samples 100
 """
@@ -18,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from edgeparts import io
+from edgeparts import io, viz
 from edgeparts.density import OrientedPointDensity
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.models import PartDictionary
@@ -39,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, help="grasps file (.npz)")
     parser.add_argument("--samples", type=int, default=100, help="grasps drawn (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording")
 
 
 def save_grasps(
@@ -133,6 +137,9 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         msg = f"Expected --seed >= 0, got {args.seed}."
         raise InputError(msg)
+    if args.rrd is not None and not args.rrd.parent.is_dir():
+        msg = f"Cannot write --rrd {args.rrd}: folder {args.rrd.parent} does not exist."
+        raise InputError(msg)
     dictionary = io.load_dictionary(args.dictionary)
     visual, frame = _visual(args.object, dictionary)
     print(f"edgeparts transfer: seed {args.seed}, {dictionary.k} parts, {len(visual)} points")
@@ -147,6 +154,17 @@ def run(args: argparse.Namespace) -> int:
         dictionary_path=args.dictionary,
         object_path=args.object,
     )
+    if args.rrd is not None:
+        key = {
+            "command": "transfer",
+            "dictionary": args.dictionary.name,
+            "object": args.object.name,
+            "samples": args.samples,
+            "seed": args.seed,
+        }
+        with viz.open_recording(args.rrd, key=key, name="transfer") as stream:
+            viz.log_transfer(stream, visual, grasps, dictionary=dictionary)
+        print(f"wrote {args.rrd} (rerun recording)")
     counts = np.bincount(grasps.part, minlength=dictionary.k)
     print("| part | source | radius mm | grasps | share of mass |")
     print("|---|---|---|---|---|")

@@ -1,0 +1,91 @@
+"""Replays and figures: rerun recordings of what the method did, and the paper's plots.
+
+Rerun (``.rrd`` files, opened with the ``rerun`` viewer):
+
+- :func:`open_recording` a reproducible recording written atomically to a file (recording
+  id from a key, no wall-clock timeline, ``world`` RIGHT_HAND_Z_UP); :func:`recording_id`.
+- :func:`log_oriented_points`, :func:`log_grasps` (gripper glyphs in the palm frame of
+  :mod:`edgeparts.sim.hand`), :func:`log_object_model`, :func:`log_part`,
+  :func:`log_transform`: the primitives.
+- :func:`log_alignment` a part's alignment search (``search_step`` timeline, one chain per
+  hypothesis, from ``edgeparts.pose.align(..., trace=[])``), its best pose, the grasps it
+  transfers (h_o) against the object's own g_o, and f(p, o);
+  :func:`log_part_alignments` does it for every part of a dictionary.
+- :func:`log_ranking` / :func:`replay_ranking` a learned dictionary over its library
+  (``part`` timeline), :func:`log_library`, :func:`log_transfer` (Eq. 12 grasps by part),
+  :func:`log_experiment_fold` (executed grasps by success, ``fold`` timeline).
+
+Figures (matplotlib, Agg, PNG or SVG by suffix, written atomically; each returns its
+``Figure``): :func:`plot_generality_vs_size` (Fig. 11), :func:`plot_table3` (Table III
+bars with 95% intervals; :func:`table3_rows` reads them from ``experiment.json``),
+:func:`plot_part_panels` (Fig. 6/12/13 style), :func:`save_figure`.
+
+Every entity path and timeline is listed in ``docs/replay.md``. rerun and matplotlib are
+imported only when a function needs them.
+"""
+
+from __future__ import annotations
+
+from edgeparts._viz_figures import (
+    plot_generality_vs_size,
+    plot_part_panels,
+    plot_table3,
+    save_figure,
+    table3_rows,
+    wilson_interval,
+)
+from edgeparts._viz_replay import (
+    log_alignment,
+    log_experiment_fold,
+    log_library,
+    log_part_alignments,
+    log_ranking,
+    log_transfer,
+    replay_ranking,
+)
+from edgeparts._viz_rerun import (
+    APPLICATION_ID,
+    STRIPS_PER_GRASP,
+    SUCCESS_COLOURS,
+    colours_from_values,
+    entity_name,
+    gripper_glyph,
+    log_grasps,
+    log_object_model,
+    log_oriented_points,
+    log_part,
+    log_scalar,
+    log_transform,
+    open_recording,
+    recording_id,
+)
+
+__all__ = [
+    "APPLICATION_ID",
+    "STRIPS_PER_GRASP",
+    "SUCCESS_COLOURS",
+    "colours_from_values",
+    "entity_name",
+    "gripper_glyph",
+    "log_alignment",
+    "log_experiment_fold",
+    "log_grasps",
+    "log_library",
+    "log_object_model",
+    "log_oriented_points",
+    "log_part",
+    "log_part_alignments",
+    "log_ranking",
+    "log_scalar",
+    "log_transfer",
+    "log_transform",
+    "open_recording",
+    "plot_generality_vs_size",
+    "plot_part_panels",
+    "plot_table3",
+    "recording_id",
+    "replay_ranking",
+    "save_figure",
+    "table3_rows",
+    "wilson_interval",
+]

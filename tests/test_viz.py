@@ -1,0 +1,372 @@
+"""Tests of edgeparts.viz rerun logging, read back with rerun.chunk.RrdReader."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from edgeparts import geometry, testbed, viz
+from edgeparts.density import PoseDensity
+from edgeparts.errors import InputError
+from edgeparts.parts import cut_part, rank_parts, transfer, transferred_grasp_density
+from edgeparts.pose import SearchChain, align
+
+pytestmark = pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning")
+
+
+@pytest.fixture(autouse=True)
+def _no_home_files(tmp_path, monkeypatch):
+    """Keep the rerun SDK's analytics and config out of $HOME."""
+    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "XDG_STATE_HOME"):
+        monkeypatch.setenv(var, str(tmp_path / "xdg" / var.lower()))
+    monkeypatch.setenv("RERUN_ANALYTICS", "0")
+
+
+@pytest.fixture(scope="module")
+def learned():
+    library = testbed.handle_library(rng=np.random.default_rng(0), n_points=400, n_grasps=60)
+    dictionary, report = rank_parts(
+        library, n_parts=6, keep=2, n_samples=500, workers=1, progress=None
+    )
+    return library, dictionary, report
+
+
+def read_rrd(path):
+    """Every non-null data cell: (entity, ((timeline, t), ...), component, value)."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for chunk in RrdReader(path).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        kinds = {f.name: (f.metadata or {}).get(b"rerun:kind") for f in batch.schema}
+        index = sorted(n for n, k in kinds.items() if k == b"index")
+        data = [n for n, k in kinds.items() if k == b"data"]
+        for row in batch.to_pylist():
+            times = tuple((name, row[name]) for name in index)
+            for name in data:
+                if row[name] is not None:
+                    rows.append((chunk.entity_path, times, name, row[name]))
+    return rows
+
+
+def cells(rows, entity, component):
+    """The values of one component of one entity, in time order."""
+    found = [(t, v) for e, t, c, v in rows if e == entity and c == component]
+    return [v for _, v in sorted(found, key=lambda tv: tv[0])]
+
+
+def entities(rows):
+    return {e for e, _, _, _ in rows}
+
+
+def timelines(rows):
+    return {name for _, times, _, _ in rows for name, _ in times}
+
+
+def canonical(rows):
+    return sorted(repr(r) for r in rows)
+
+
+# -- recordings ------------------------------------------------------------------------------
+
+
+def test_recording_root_id_and_no_wall_clock(tmp_path):
+    from rerun.chunk import RrdReader
+
+    path = tmp_path / "a.rrd"
+    with viz.open_recording(path, key={"seed": 3}, name="test") as stream:
+        stream.set_time("part", sequence=2)
+        viz.log_scalar(stream, "plots/x", 1.5)
+    rows = read_rrd(path)
+    assert cells(rows, "/world", "ViewCoordinates:xyz") == [[[3, 5, 1]]]  # Right, Forward, Up
+    assert cells(rows, "/plots/x", "Scalars:scalars") == [[1.5]]
+    assert timelines(rows) == {"part"}  # no log_time, no log_tick
+    props = [c for e, _, c, _ in rows if e == "/__properties"]
+    assert props == ["RecordingInfo:name"]  # no wall-clock start time
+    (entry,) = RrdReader(path).recordings()
+    assert entry.recording_id == viz.recording_id({"seed": 3})
+    assert entry.application_id == viz.APPLICATION_ID
+    assert [p.name for p in tmp_path.iterdir() if p.name != "xdg"] == ["a.rrd"]  # no temp file
+
+
+def test_recording_id_is_deterministic():
+    assert viz.recording_id({"a": 1, "b": [2]}) == viz.recording_id({"b": [2], "a": 1})
+    assert viz.recording_id({"a": 1}) != viz.recording_id({"a": 2})
+    with pytest.raises(InputError, match="plain JSON"):
+        viz.recording_id({"a": object()})
+
+
+def test_failed_recording_leaves_nothing(tmp_path):
+    path = tmp_path / "out" / "b.rrd"
+    path.parent.mkdir()
+
+    def fail() -> None:
+        with viz.open_recording(path) as stream:
+            viz.log_scalar(stream, "plots/x", 1.0)
+            raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError, match="boom"):
+        fail()
+    assert list(path.parent.iterdir()) == []
+    with (
+        pytest.raises(InputError, match="does not exist"),
+        viz.open_recording(tmp_path / "missing" / "c.rrd"),
+    ):
+        pass
+
+
+# -- primitives ------------------------------------------------------------------------------
+
+
+def test_oriented_points_round_trip_and_directions(tmp_path):
+    rng = np.random.default_rng(1)
+    p = rng.normal(size=(7, 3))
+    d = geometry.random_directions(7, rng)
+    w = np.arange(1.0, 8.0)
+    path = tmp_path / "p.rrd"
+    with viz.open_recording(path) as stream:
+        viz.log_oriented_points(stream, "world/normals", p, d, w, length=0.01)
+        viz.log_oriented_points(stream, "world/edges", p, d, axial=True, length=0.02)
+    rows = read_rrd(path)
+    (got,) = cells(rows, "/world/normals", "Points3D:positions")
+    np.testing.assert_allclose(got, p, rtol=1e-6, atol=1e-6)
+    (vectors,) = cells(rows, "/world/normals/directions", "Arrows3D:vectors")
+    np.testing.assert_allclose(vectors, 0.01 * d, atol=1e-7)
+    (colours,) = cells(rows, "/world/normals", "Points3D:colors")
+    top = viz.colours_from_values([1.0])[0]
+    rgba = (int(top[0]) << 24) | (int(top[1]) << 16) | (int(top[2]) << 8) | 255
+    assert colours[-1] == rgba  # the heaviest point gets the top colour
+    (strips,) = cells(rows, "/world/edges/directions", "LineStrips3D:strips")
+    assert len(strips) == 7
+    assert all(len(s) == 2 for s in strips)
+    mid = 0.5 * (np.array([s[0] for s in strips]) + np.array([s[1] for s in strips]))
+    np.testing.assert_allclose(mid, p, atol=1e-6)
+    with (
+        pytest.raises(InputError, match="as many directions"),
+        viz.open_recording(tmp_path / "x.rrd") as stream,
+    ):
+        viz.log_oriented_points(stream, "world/x", p, d[:3])
+
+
+def test_colours_from_values_ends_and_constant():
+    c = viz.colours_from_values([0.0, 0.5, 1.0])
+    assert c.dtype == np.uint8
+    assert c.shape == (3, 3)
+    assert tuple(c[0]) == (68, 1, 84)
+    assert tuple(c[2]) == (253, 231, 37)
+    assert tuple(viz.colours_from_values([2.0, 2.0])[0]) == (253, 231, 37)
+
+
+def _slow_glyph(pose, size):
+    """The glyph of one pose, point by point (reference for gripper_glyph)."""
+    local = [
+        [(0.5, 1, 0), (-0.5, 1, 0), (0, -1, 0), (0.5, 1, 0)],
+        [(0.5, 1, 0), (0.5, 1, 1.2)],
+        [(-0.5, 1, 0), (-0.5, 1, 1.2)],
+        [(0, -1, 0), (0, -1, 1.2)],
+        [(0, 0, -1.5), (0, 0, 0)],
+    ]
+    return [[pose[:3, :3] @ (size * np.array(q)) + pose[:3, 3] for q in s] for s in local]
+
+
+def test_gripper_glyph_frame_convention():
+    rng = np.random.default_rng(2)
+    poses = geometry.transform_from_pq(rng.normal(size=(3, 3)), geometry.random_quaternions(3, rng))
+    strips = viz.gripper_glyph(poses, size=0.03)
+    assert len(strips) == 3 * viz.STRIPS_PER_GRASP
+    for g in range(3):
+        ref = _slow_glyph(poses[g], 0.03)
+        for s in range(viz.STRIPS_PER_GRASP):
+            np.testing.assert_allclose(strips[g * viz.STRIPS_PER_GRASP + s], ref[s], atol=1e-12)
+    # Identity: the stick ends at the palm centre, the fingers point along +z (approach).
+    eye = viz.gripper_glyph(np.eye(4)[None], size=1.0)
+    np.testing.assert_allclose(eye[4][-1], [0, 0, 0])
+    assert all(eye[k][1][2] > eye[k][0][2] for k in (1, 2, 3))
+
+
+def test_log_grasps_counts_colours_and_selection(tmp_path):
+    rng = np.random.default_rng(3)
+    n = 12
+    pos = rng.normal(scale=0.05, size=(n, 3))
+    quat = geometry.random_quaternions(n, rng)
+    poses = geometry.transform_from_pq(pos, quat)
+    success = np.arange(n) % 3 == 0
+    weights = np.arange(n, dtype=float)
+    density = PoseDensity(0.005, 0.3).fit(pos, quat, weights + 1.0)
+    path = tmp_path / "g.rrd"
+    with viz.open_recording(path) as stream:
+        assert viz.log_grasps(stream, "world/ok", poses, success=success) == n
+        assert viz.log_grasps(stream, "world/top", poses, weights=weights, max_grasps=4) == 4
+        assert viz.log_grasps(stream, "world/density", density) == n
+    rows = read_rrd(path)
+    (strips,) = cells(rows, "/world/ok", "LineStrips3D:strips")
+    assert len(strips) == n * viz.STRIPS_PER_GRASP
+    (colours,) = cells(rows, "/world/ok/palms", "Points3D:colors")
+    green = (40 << 24) | (180 << 16) | (70 << 8) | 255
+    assert [c == green for c in colours] == list(success)
+    (palms,) = cells(rows, "/world/top/palms", "Points3D:positions")
+    np.testing.assert_allclose(palms, pos[8:], atol=1e-6)  # the 4 heaviest, in order
+    (palms,) = cells(rows, "/world/density/palms", "Points3D:positions")
+    np.testing.assert_allclose(palms, pos, atol=1e-6)
+    with (
+        pytest.raises(InputError, match="success of shape"),
+        viz.open_recording(tmp_path / "y.rrd") as stream,
+    ):
+        viz.log_grasps(stream, "world/bad", poses, success=success[:3])
+
+
+def test_log_object_model_and_part(tmp_path, learned):
+    library, dictionary, _ = learned
+    model = library[0]
+    part = dictionary[0].part
+    path = tmp_path / "m.rrd"
+    with viz.open_recording(path) as stream:
+        viz.log_object_model(stream, "world/model", model)
+        viz.log_part(stream, "world/part", part)
+    rows = read_rrd(path)
+    (pts,) = cells(rows, "/world/model/visual", "Points3D:positions")
+    np.testing.assert_allclose(pts, model.visual.positions_, atol=1e-6)
+    (strips,) = cells(rows, "/world/model/grasps", "LineStrips3D:strips")
+    assert len(strips) == model.n_grasps * viz.STRIPS_PER_GRASP
+    assert "/world/model/failed_grasps" not in entities(rows)  # the testbed has none
+    (pts,) = cells(rows, "/world/part/visual", "Points3D:positions")
+    assert len(pts) == part.n_points
+    (centre,) = cells(rows, "/world/part/sphere", "Ellipsoids3D:centers")
+    (half,) = cells(rows, "/world/part/sphere", "Ellipsoids3D:half_sizes")
+    np.testing.assert_allclose(centre[0], part.centre, atol=1e-6)
+    np.testing.assert_allclose(half[0], [part.radius] * 3, rtol=1e-6)
+    with (
+        pytest.raises(InputError, match="Expected a Part"),
+        viz.open_recording(tmp_path / "z.rrd") as stream,
+    ):
+        viz.log_part(stream, "world/bad", model)  # type: ignore[arg-type]
+
+
+# -- the alignment trace ---------------------------------------------------------------------
+
+
+def test_align_trace_leaves_the_result_unchanged(learned):
+    library, _, _ = learned
+    part = cut_part(library[0], library[0].grasps.positions_[0], 0.04, min_points=10)
+    plain = align(part.visual, library[1].visual, rng=np.random.default_rng(3))
+    trace: list[SearchChain] = []
+    traced = align(part.visual, library[1].visual, rng=np.random.default_rng(3), trace=trace)
+    np.testing.assert_array_equal(plain.poses, traced.poses)
+    np.testing.assert_array_equal(plain.log_q, traced.log_q)
+    assert 0 < len(trace) <= 14  # AlignmentOptions.n_refine
+    modes = sorted(c.mode for c in trace if c.mode >= 0)
+    assert modes == list(range(len(traced.poses)))
+    for chain in trace:
+        assert chain.poses.shape == (len(chain.log_q), 4, 4)
+        assert len(chain.log_q) >= 2
+        geometry.check_transforms(chain.poses)
+        if chain.mode >= 0:
+            np.testing.assert_allclose(chain.poses[-1], traced.poses[chain.mode], atol=1e-12)
+            assert chain.log_q[-1] == pytest.approx(traced.log_q[chain.mode], rel=1e-12)
+
+
+def test_log_alignment_replays_the_search(tmp_path, learned):
+    library, dictionary, _ = learned
+    part, obj = dictionary[0].part, library[2]
+    trace: list[SearchChain] = []
+    result = align(part.visual, obj.visual, rng=np.random.default_rng(5), trace=trace)
+    h = transferred_grasp_density(part, obj.visual, rng=np.random.default_rng(5))
+    path = tmp_path / "al.rrd"
+    with viz.open_recording(path) as stream:
+        viz.log_alignment(stream, "world/al", part, obj.visual, trace, result, h, obj, f=0.25)
+    rows = read_rrd(path)
+    assert "search_step" in timelines(rows)
+    for j, chain in enumerate(trace):
+        entity = f"/world/al/search/chain_{j:02d}"
+        moves = cells(rows, entity, "Transform3D:translation")
+        assert len(moves) == len(chain.poses)
+        np.testing.assert_allclose(np.array(moves)[:, 0], chain.poses[:, :3, 3], atol=1e-6)
+        scores = cells(rows, f"/world/al/log_q/chain_{j:02d}", "Scalars:scalars")
+        np.testing.assert_allclose(np.ravel(scores), chain.log_q[np.isfinite(chain.log_q)])
+        move = "Transform3D:translation"
+        steps = [dict(t)["search_step"] for e, t, c, _ in rows if (e, c) == (entity, move)]
+        assert sorted(steps) == list(range(len(chain.poses)))
+    (best,) = cells(rows, "/world/al/best", "Transform3D:translation")
+    np.testing.assert_allclose(best[0], result.poses[0][:3, 3], atol=1e-6)
+    (grasps,) = cells(rows, "/world/al/best/grasps", "LineStrips3D:strips")
+    assert len(grasps) == part.n_grasps * viz.STRIPS_PER_GRASP
+    (palms,) = cells(rows, "/world/al/transferred/palms", "Points3D:positions")
+    assert len(palms) == min(300, h.density.n_kernels_)
+    assert cells(rows, "/world/al/object/grasps/palms", "Points3D:positions")
+    assert cells(rows, "/world/al/f", "Scalars:scalars") == [[0.25]]
+
+
+# -- replays ---------------------------------------------------------------------------------
+
+
+def test_replay_ranking_entities_scalars_and_reproducibility(tmp_path, learned):
+    library, dictionary, report = learned
+    a, b = tmp_path / "a.rrd", tmp_path / "b.rrd"
+    viz.replay_ranking(a, library, dictionary, report)
+    viz.replay_ranking(b, library, dictionary, report)
+    rows = read_rrd(a)
+    assert canonical(rows) == canonical(read_rrd(b))
+    names = set(library.names)
+    for name in names:
+        assert f"/world/objects/{name}/visual" in entities(rows)
+    for k, rp in enumerate(dictionary):
+        entity = f"/world/objects/{rp.part.source}/parts/rank_{k}/visual"
+        (pts,) = cells(rows, entity, "Points3D:positions")
+        assert len(pts) == rp.part.n_points
+    generality = cells(rows, "/plots/generality", "Scalars:scalars")
+    np.testing.assert_allclose(np.ravel(generality), [rp.generality for rp in report.ranked])
+    parts = cells(rows, "/world/part/visual", "Points3D:positions")
+    assert [len(p) for p in parts] == [rp.part.n_points for rp in dictionary]
+    assert timelines(rows) == {"part"}
+    for name in names:
+        f = cells(rows, f"/plots/f/{name}", "Scalars:scalars")
+        want = [rp.per_object[name][0] for rp in report.ranked if name in rp.per_object]
+        np.testing.assert_allclose(np.ravel(f), want)
+
+
+def test_part_alignments_and_transfer(tmp_path, learned):
+    library, dictionary, _ = learned
+    obj = library[2]
+    path = tmp_path / "t.rrd"
+    got = transfer(dictionary, obj.visual, n_grasps=40, rng=np.random.default_rng(0))
+    with viz.open_recording(path) as stream:
+        f = viz.log_part_alignments(stream, dictionary, obj, seed=1, n_samples=300)
+        viz.log_transfer(stream, obj.visual, got, dictionary=dictionary)
+    rows = read_rrd(path)
+    assert len(f) == dictionary.k
+    assert all(0.0 <= v <= 1.0 for v in f)
+    np.testing.assert_allclose(np.ravel(cells(rows, f"/plots/f/{obj.name}", "Scalars:scalars")), f)
+    for k in range(dictionary.k):
+        assert f"/world/alignment/rank_{k}/search/chain_00" in entities(rows)
+    total = 0
+    for k in range(dictionary.k):
+        strips = cells(rows, f"/world/transfer/grasps/part_{k}", "LineStrips3D:strips")
+        total += sum(len(s) for s in strips)
+    assert total == 40 * viz.STRIPS_PER_GRASP
+    weights = cells(rows, "/plots/part_weights", "Scalars:scalars")
+    np.testing.assert_allclose(np.ravel(weights), got.part_weights)
+
+
+def test_experiment_fold_success_colours(tmp_path, learned):
+    library, dictionary, _ = learned
+    rng = np.random.default_rng(4)
+    poses = geometry.transform_from_pq(
+        rng.normal(scale=0.05, size=(10, 3)), geometry.random_quaternions(10, rng)
+    )
+    success = rng.random(10) < 0.4
+    path = tmp_path / "e.rrd"
+    with viz.open_recording(path) as stream:
+        viz.log_experiment_fold(stream, 0, library[1], dictionary[0], poses, success)
+        viz.log_experiment_fold(stream, 1, library[2], None, poses[:4], success[:4])
+    rows = read_rrd(path)
+    (palms,) = cells(rows, f"/world/folds/{library[1].name}/executed/palms", "Points3D:colors")
+    red = (220 << 24) | (50 << 16) | (40 << 8) | 255
+    assert sum(c == red for c in palms) == int((~success).sum())
+    rates = cells(rows, "/plots/success_rate", "Scalars:scalars")
+    np.testing.assert_allclose(np.ravel(rates), [success.mean(), success[:4].mean()])
+    assert f"/world/folds/{library[1].name}/part/visual" in entities(rows)
+    with (
+        pytest.raises(InputError, match="one success flag"),
+        viz.open_recording(tmp_path / "f.rrd") as stream,
+    ):
+        viz.log_experiment_fold(stream, 0, library[1], None, poses, success[:3])
