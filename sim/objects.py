@@ -3,7 +3,9 @@
 The paper's simulated experiment (Sec. V-A, Fig. 3) uses four objects: a goblet, a mug with
 a handle, a teapot with a spout and a handle, and a wine glass. They are generated here as
 surfaces of revolution of a closed 2-D profile (the inner wall of a vessel is part of the
-profile, so cavities are real) plus swept tubes along a centreline (handles, spout).
+profile, so cavities are real) plus swept tubes along a centreline (handles, spout). The
+objects of its real-robot experiment (Sec. V-B, Fig. 9), a frying pan and a kitchen knife,
+are built the same way (the knife's blade is an extruded plate).
 
 Conventions
 -----------
@@ -45,8 +47,8 @@ from edgeparts.io.files import write_text_atomic
 
 # fmt: off
 __all__ = [
-    "OBJECTS", "Mesh", "add_to_world", "goblet", "load_mesh", "make_object", "mug",
-    "pybullet_mug", "read_obj", "teapot", "wine_glass", "write_obj",
+    "OBJECTS", "Mesh", "add_to_world", "goblet", "knife", "load_mesh", "make_object", "mug",
+    "pan", "pybullet_mug", "read_obj", "teapot", "wine_glass", "write_obj",
 ]
 # fmt: on
 
@@ -452,11 +454,132 @@ def teapot(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
     return _union("teapot", _revolve(profile, segments), handle, spout)
 
 
+def pan(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
+    """A frying pan: a 170 mm flat bottom, a 45 mm flared wall 3 mm thick with a rolled rim
+    (204 mm across the rim), and a straight handle on +x, raised by 8 deg.
+
+    The body is a surface of revolution (bottom 3 mm thick, the wall flared by 0.25 rad
+    from the vertical, rounded corners, a half-round rim). The handle is a tube of radius
+    11 mm whose centreline leaves the middle of the wall at z = 25 mm along the wall's
+    outward normal and bends into a straight line rising 8 deg above the horizontal; its
+    start cap lies in the wall (a second closed shell that interpenetrates the body) and
+    its far end, at x = 272 mm, is flat. Overall about 375 mm along x.
+
+    Parameters
+    ----------
+    segments : int
+        Angular divisions of the body.
+    tube_segments : int
+        Divisions around the handle tube (3 times as many along it).
+    """
+    segments = check_count(segments, "segments")
+    tube_segments = check_count(tube_segments, "tube_segments")
+    flare, corner, wall, rim_z = 0.25, (85.0, 8.0), 3.0, 43.5
+    out = np.array([math.cos(flare), -math.sin(flare)])  # outward normal of the wall
+    up = np.array([math.sin(flare), math.cos(flare)])  # along the wall, upwards
+    c = np.asarray(corner)
+    mid0 = c + (8.0 - 0.5 * wall) * out  # mid-wall at the top of the corner arc
+    rim = mid0 + (rim_z - mid0[1]) / up[1] * up  # centre of the rolled rim
+    outer_top, inner_top = rim + 0.5 * wall * out, rim - 0.5 * wall * out
+    profile = _profile(
+        [[0, 0]],
+        _arc(corner, 8.0, -math.pi / 2, -flare, 6),
+        [outer_top],
+        _arc(tuple(rim), 0.5 * wall, -flare, math.pi - flare, 7),
+        [inner_top],
+        _arc(corner, 8.0 - wall, -flare, -math.pi / 2, 5),
+        [[0, wall]],
+    )
+    z0 = 25.0
+    start = np.array([*(mid0 + (z0 - mid0[1]) / up[1] * up), 0.0])[[0, 2, 1]]  # (x, 0, z)
+    d0 = np.array([out[0], 0.0, out[1]])
+    rise = math.radians(8.0)
+    p1 = start + 22.0 * d0
+    p2 = p1 + 155.0 * np.array([math.cos(rise), 0.0, math.sin(rise)])
+    s = np.linspace(0.0, 1.0, 3 * tube_segments + 1)[:, None]
+    line = (1 - s) ** 2 * start + 2 * (1 - s) * s * p1 + s**2 * p2
+    handle = _tube(line * _MM, np.full(len(s), 11.0 * _MM), tube_segments)
+    return _union("pan", _revolve(profile, segments), handle)
+
+
+def _extrude_ladder(left: np.ndarray, right: np.ndarray, apex: np.ndarray, thickness: float):
+    """Close a z-monotone plate of ``thickness`` along y: levels (m, 2) of (x, z) on its
+    left and right sides (bottom to top, left x < right x) and a top ``apex`` (x, z)."""
+    m = len(left)
+    loop = np.concatenate([right, apex[None], left[::-1]])  # counter-clockwise in (x, z)
+    k = len(loop)
+    R = np.arange(m)
+    A = m
+    L = k - 1 - np.arange(m)  # L[i] is left level i
+    tris = [np.stack([L[:-1], R[:-1], R[1:]], 1), np.stack([L[:-1], R[1:], L[1:]], 1)]
+    tris.append(np.array([[L[-1], R[-1], A]]))
+    T = np.concatenate(tris)
+    h = 0.5 * thickness
+    back = np.stack([loop[:, 0], np.full(k, -h), loop[:, 1]], 1)
+    front = np.stack([loop[:, 0], np.full(k, h), loop[:, 1]], 1)
+    i = np.arange(k)
+    j = (i + 1) % k
+    sides = [np.stack([j, i, i + k], 1), np.stack([j, i + k, j + k], 1)]
+    faces = np.concatenate([T, T[:, ::-1] + k, *sides]).astype(np.int64)
+    vertices = np.concatenate([back, front])
+    return vertices, _oriented(vertices, faces)
+
+
+def knife(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
+    """A kitchen knife standing on its handle along +z: 292 mm long.
+
+    The handle is a surface of revolution 110 mm long, 11 mm in radius with a slight waist
+    (10 mm at mid-length) and rounded ends (quarter ellipses 6 mm high). The blade is a
+    second closed shell, a plate 2.2 mm thick (along y) in the xz-plane: a 12 mm wide tang
+    from z = 88 mm (buried in the handle) that widens at z = 106-108 mm into the 28 mm
+    blade, with a straight spine at x = -6 mm and an edge at x = 22 mm that curves from
+    z = 200 mm (a quarter ellipse) into the tip on the spine at z = 292 mm.
+
+    Parameters
+    ----------
+    segments : int
+        Angular divisions of the handle.
+    tube_segments : int
+        Divisions of the blade's curved edge (and twice as many along the straight part).
+    """
+    segments = check_count(segments, "segments")
+    tube_segments = check_count(tube_segments, "tube_segments")
+    R, waist, cap, length = 11.0, 10.0, 6.0, 110.0
+    zs = np.linspace(cap, length - cap, 21)
+    radii = R - (R - waist) * np.sin(math.pi * (zs - cap) / (length - 2 * cap))
+    profile = _profile(
+        [[0, 0]],
+        _ellipse(0, cap, R, cap, 0.15, math.pi / 2, 6),
+        np.stack([radii, zs], 1),
+        _ellipse(0, length - cap, R, cap, math.pi / 2, math.pi - 0.15, 6),
+        [[0, length]],
+        step=5.0,
+    )
+    spine, edge, tip, curve_from = -6.0, 22.0, 292.0, 200.0
+    straight = np.linspace(108.0, curve_from, 2 * tube_segments + 1)
+    t = np.linspace(0.0, 1.0, tube_segments + 1)[1:-1]
+    curved = curve_from + (tip - curve_from) * np.sin(0.5 * math.pi * t)
+    z = np.concatenate([[88.0, 106.0], straight, curved])
+    tip_edge = spine + (edge - spine) * np.cos(0.5 * math.pi * t)
+    x_edge = np.concatenate([[6.0, 6.0], np.full(len(straight), edge), tip_edge])
+    x_spine = np.full(len(z), spine)
+    blade = _extrude_ladder(
+        np.stack([x_spine, z], 1) * _MM,
+        np.stack([x_edge, z], 1) * _MM,
+        np.array([spine, tip]) * _MM,
+        2.2 * _MM,
+    )
+    return _union("knife", _revolve(profile, segments), blade)
+
+
 OBJECTS: dict[str, Callable[[], Mesh]] = {
     "goblet": goblet,
     "mug": mug,
     "teapot": teapot,
     "wine_glass": wine_glass,
+    # the objects of the paper's real-robot experiment (Sec. V-B, Fig. 9)
+    "pan": pan,
+    "knife": knife,
 }
 
 

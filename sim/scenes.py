@@ -429,12 +429,12 @@ def object_scene(
     degenerate triangles; vertices on the seam (+y) are duplicated. The pattern:
     ``n_stripes`` bands of constant b (4-10 mm wide: circles on the body) and up to
     ``n_patches`` rectangles, rotated rectangles and triangles with sides in ``patch_size``,
-    none crossing the seam. Handles and spouts are plain.
+    none crossing the seam. Handles, spouts and the knife's blade are plain.
 
     Parameters
     ----------
     name : str
-        One of ``OBJECTS`` ("goblet", "mug", "teapot", "wine_glass").
+        One of ``OBJECTS`` ("goblet", "mug", "teapot", "wine_glass", "pan", "knife").
     rng : numpy.random.Generator
     segments : int
         Angular divisions of the body (handles and spouts: segments // 4, at least 12).
@@ -483,7 +483,7 @@ def object_scene(
     T = np.eye(4) if obj2world is None else _transform(obj2world, "obj2world")
     base_colour = _check_colour(base, "base")
     generator = OBJECTS[name]
-    if name in ("mug", "teapot"):
+    if name in ("knife", "mug", "pan", "teapot"):
         mesh = generator(segments=segments, tube_segments=max(12, segments // 4))  # type: ignore[call-arg]
     else:
         mesh = generator(segments=segments)  # type: ignore[call-arg]
