@@ -4,9 +4,14 @@
 half-torus handle; most successful grasps hold the handle, so the handle is the part that
 predicts grasps across objects. Writes one model file per body, DIR/<body>.npz.
 
+"sample-data": the bundled recordings of sample_data/ (a simulated robot exploring grasps on
+a pan, a knife and a mug, recorded as ROS bags in the contract of docs/recording.md, with
+ground truth beside them): PyBullet renders, hand and outcomes (see sample_data/README.md).
+
 Example:
   edgeparts generate handles -o models --bodies cylinder,box,sphere --seed 0
   edgeparts generate handles -o novel --bodies cone --seed 1
+  edgeparts generate sample-data -o sample_data --seed 0
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from edgeparts.errors import InputError
 
 NAME = "generate"
 HELP = "generate object models to try learn and transfer on"
-KINDS = ("handles",)
+KINDS = ("handles", "sample-data")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,7 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Generate the library and write one model file per object."""
+    """Generate the library and write one model file per object (or the sample data)."""
+    if args.kind == "sample-data":
+        return _sample_data(args)
     bodies = tuple(b.strip() for b in args.bodies.split(",") if b.strip())
     unknown = [b for b in bodies if b not in testbed.BODIES]
     if not bodies or unknown or len(set(bodies)) != len(bodies):
@@ -67,4 +74,18 @@ def run(args: argparse.Namespace) -> int:
     for model in library:
         path = io.save_model(args.output / f"{model.name}.npz", model)
         print(f"wrote {path} ({model.n_points} points, {model.n_grasps} grasps)")
+    return 0
+
+
+def _sample_data(args: argparse.Namespace) -> int:
+    from edgeparts.sim.recorder import write_sample_data
+
+    if args.seed < 0:
+        msg = f"Expected --seed >= 0, got {args.seed}."
+        raise InputError(msg)
+    print(f"edgeparts generate sample-data: seed {args.seed}, into {args.output}/")
+    paths = write_sample_data(args.output, seed=args.seed, progress=True)
+    for path in paths:
+        size = path.stat().st_size if path.is_file() else 0
+        print(f"wrote {path} ({size / 1e6:.2f} MB)")
     return 0
