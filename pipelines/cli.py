@@ -21,6 +21,7 @@ COMMANDS = (
     "generate",
     "calibrate",
     "edges",
+    "ingest",
     "simulate",
     "learn",
     "transfer",

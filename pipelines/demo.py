@@ -10,7 +10,12 @@ generated objects, parts learned without each, transferred grasps executed and s
 Then stereo perception (Sec. V-B's visual models): a rig calibrated from rendered
 checkerboards (``edgeparts calibrate stereo``), a rendered stereo pair of a textured mug,
 its 3D edge primitives scored against the renderer's exact ground truth, and the axial edge
-density built from them. Bags come with a later issue.
+density built from them. Then the real-data pipeline on the bundled recordings
+(``sample_data/``: a simulated robot exploring a pan, a knife and a mug, recorded as ROS1
+and ROS2 bags): each is ingested (stereo edges, tf, the gtsam grasp refinement) and checked
+against its ground truth; parts are learned from the pan and the knife and grasps are
+transferred to the mug, known only by its edges; a rerun replay of the learned parts.
+The summary is also written as ``report.md``.
 """
 
 from __future__ import annotations
@@ -151,7 +156,9 @@ def _timed(fn, *args):
     return out, (time.perf_counter() - start) * 1e3
 
 
-def run_demo(output: Path, *, seed: int = 0, n_points: int = 2000) -> DemoReport:
+def run_demo(
+    output: Path, *, seed: int = 0, n_points: int = 2000, sample_data: Path | None = None
+) -> DemoReport:
     """Run the demo, writing its files under ``output``.
 
     Parameters
@@ -162,6 +169,8 @@ def run_demo(output: Path, *, seed: int = 0, n_points: int = 2000) -> DemoReport
         Seed of the only random generator.
     n_points : int
         Surface points (and grasps) of the mug.
+    sample_data : Path, optional
+        Folder of the sample recordings (default :data:`SAMPLE_DATA`).
 
     Returns
     -------
@@ -237,7 +246,111 @@ def run_demo(output: Path, *, seed: int = 0, n_points: int = 2000) -> DemoReport
     _demo_parts(output, seed, rng, report)
     _demo_stereo(output / "stereo", seed, report)
     _demo_simulation(output / "paper_sim", seed, report)
+    _demo_bags(output / "bags", sample_data or SAMPLE_DATA, seed, report)
+    report.files.append(_write_report(output / "report.md", report, seed))
     return report
+
+
+# The bundled recordings, beside the package folders in a source checkout.
+SAMPLE_DATA = Path(__file__).resolve().parents[1] / "sample_data"
+_RECORDINGS = ("pan.bag", "knife.mcap", "mug.db3")
+
+
+def _write_report(path: Path, report: DemoReport, seed: int) -> Path:
+    from edgeparts.io.files import write_text_atomic
+
+    lines = [
+        "# edgeparts demo",
+        "",
+        f"Seed {seed}. Every number below was computed by this run (`edgeparts demo`).",
+        "",
+        report.table(),
+        "",
+        "## Figures and files",
+        "",
+    ]
+    for file in report.files:
+        rel = file.relative_to(path.parent) if file.is_relative_to(path.parent) else file
+        if file.suffix in (".png", ".svg"):
+            lines.append(f"![{file.stem}]({rel})")
+            lines.append("")
+        else:
+            lines.append(f"- `{rel}`")
+    return write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+def _demo_bags(output: Path, sample_data: Path, seed: int, report: DemoReport) -> None:
+    """Ingest the sample recordings, learn parts on the pan and knife, transfer to the mug."""
+    from edgeparts import viz
+    from edgeparts.errors import InputError
+    from edgeparts.models import ObjectLibrary
+    from edgeparts.pipelines.ingest import ingest
+    from edgeparts.pipelines.refine import grasp_errors
+    from edgeparts.sim.recorder import read_truth, truth_path
+
+    missing = [name for name in _RECORDINGS if not (sample_data / name).exists()]
+    if missing:
+        msg = (
+            f"{sample_data}: missing sample recordings {', '.join(missing)}; regenerate them "
+            "with `edgeparts generate sample-data -o sample_data --seed 0`."
+        )
+        raise InputError(msg)
+    output.mkdir(parents=True, exist_ok=True)
+    models = {}
+    for name in _RECORDINGS:
+        path = sample_data / name
+        start = time.perf_counter()
+        result = ingest(path, rng=np.random.default_rng([seed, 7]))
+        model, rep = result.model, result.report
+        models[model.name] = model
+        report.files.append(io.save_model(output / f"{model.name}.npz", model))
+        report.add(
+            f"ingest {name}",
+            f"{rep.views_used} survey views -> {model.n_points} edge primitives; "
+            f"{rep.trials} trials ({rep.successes} successful), {model.n_grasps} grasps in "
+            f"g_o; {time.perf_counter() - start:.1f} s",
+        )
+        if truth_path(path).is_file() and result.refined is not None:
+            truth = read_truth(truth_path(path))
+            index = {int(t): k for k, t in enumerate(truth.trial_ids)}
+            gt = truth.gripper2object[[index[result.trials[i].trial_id] for i in result.trial_rows]]
+            et, er = grasp_errors(result.refined.gripper2object, gt)
+            nt, _ = grasp_errors(result.naive, gt)
+            report.add(
+                f"{model.name}: refined grasps vs truth",
+                f"median {np.nanmedian(et) * 1e3:.1f} mm, {math.degrees(np.nanmedian(er)):.1f} "
+                f"deg; naive composition {np.nanmedian(nt) * 1e3:.1f} mm "
+                f"({np.nanmedian(et) / np.nanmedian(nt):.2f}x)",
+            )
+    library = ObjectLibrary([models["pan"], models["knife"]])
+    start = time.perf_counter()
+    dictionary, ranking = rank_parts(
+        library, n_parts=20, keep=3, seed=seed, n_samples=1000, workers=1, progress=None
+    )
+    report.add(
+        "parts learned from the pan and the knife",
+        f"20 candidates in {time.perf_counter() - start:.1f} s; best: "
+        + ", ".join(
+            f"{rp.part.source} r {rp.part.radius * 1e3:.0f} mm ({rp.generality:.3f})"
+            for rp in dictionary
+        ),
+    )
+    report.files.append(io.save_dictionary(output / "parts.npz", dictionary))
+    mug = models["mug"]
+    start = time.perf_counter()
+    grasps = transfer(dictionary, mug.visual, n_grasps=100, rng=np.random.default_rng([seed, 8]))
+    own = mug.grasps.positions_ if mug.grasps is not None else np.zeros((0, 3))
+    near = 0
+    if len(own):
+        gaps = np.linalg.norm(grasps.positions[:, None] - own[None], axis=-1).min(axis=1)
+        near = int(np.sum(gaps <= 0.02))
+    report.add(
+        "grasps transferred to the mug (edges only)",
+        f"100 in {time.perf_counter() - start:.1f} s; {near} within 20 mm of one of the mug's "
+        f"own {len(own)} successful grasps",
+    )
+    rrd = viz.replay_ranking(output / "parts.rrd", library, dictionary, ranking, key={"seed": seed})
+    report.files.append(rrd)
 
 
 def _demo_stereo(output: Path, seed: int, report: DemoReport) -> None:

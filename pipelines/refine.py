@@ -23,6 +23,9 @@ is its own placement). Factors:
 - a marker factor per trial with a gripper observation, the same with G_i
   (``marker_sigma``).
 
+- with survey views (``survey_object2cam``), one more object pose X_s and a vision factor
+  per survey view: the views of a static object from a moving camera observe E.
+
 Vision and marker factors are robust (Huber on the norm of the 6-D whitened residual, which
 is how gtsam's ``noiseModel.Robust`` applies the m-estimator) unless ``robust="none"``.
 Initial values: E from the medoid of the corrections the markers imply (identity without
@@ -290,6 +293,11 @@ class GraspObservations:
     placement : array_like of shape (n,), int, or None
         Trials with the same label share one object pose (the object did not move between
         them). None: every trial is its own placement.
+    survey_object2cam, survey_cam2base : array_like of shape (k, 4, 4) or None, metres
+        Vision estimates of the object during a survey (the object static, the camera moving
+        around it, no grasp) and the camera's tf pose at each: one more placement, with no
+        gripper, whose views constrain E through the camera's motion (a hand-eye
+        calibration for free). Given together or not at all.
 
     Attributes
     ----------
@@ -304,6 +312,8 @@ class GraspObservations:
     gripper2cam: np.ndarray | None = None
     cam2base_close: np.ndarray | None = None
     placement: np.ndarray | None = None
+    survey_object2cam: np.ndarray | None = None
+    survey_cam2base: np.ndarray | None = None
     has_vision: np.ndarray = field(init=False, repr=False)
     has_marker: np.ndarray = field(init=False, repr=False)
 
@@ -345,7 +355,22 @@ class GraspObservations:
                 )
                 raise InputError(msg)
             labels = labels.astype(np.int64)
+        S = Sc = None
+        if (self.survey_object2cam is None) != (self.survey_cam2base is None):
+            msg = "Expected survey_object2cam and survey_cam2base both given or both None."
+            raise InputError(msg)
+        if self.survey_object2cam is not None:
+            S = check_transforms(self.survey_object2cam, "survey_object2cam")
+            Sc = check_transforms(self.survey_cam2base, "survey_cam2base")
+            if S.shape != Sc.shape:
+                msg = (
+                    f"Expected survey_cam2base with the shape of survey_object2cam {S.shape}, "
+                    f"got {Sc.shape}."
+                )
+                raise InputError(msg)
         values: dict[str, np.ndarray | None] = {
+            "survey_object2cam": S,
+            "survey_cam2base": Sc,
             "gripper2base": G,
             "object2cam": Z,
             "cam2base_view": C,
@@ -385,6 +410,10 @@ class RefinedGrasps:
     iterations : int
     initial_error, final_error : float
         Graph error (robust cost) at the initial values and at the solution.
+    survey_object2base : ndarray of shape (4, 4) or None, metres
+        The object's pose during the survey, when survey views were given.
+    survey_residual : ndarray of shape (k,)
+        Whitened residual norms of the survey's vision factors (empty without a survey).
     """
 
     gripper2object: np.ndarray
@@ -401,6 +430,8 @@ class RefinedGrasps:
     iterations: int
     initial_error: float
     final_error: float
+    survey_object2base: np.ndarray | None = None
+    survey_residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -537,6 +568,14 @@ def refine_grasps(obs: GraspObservations, settings: RefineSettings | None = None
         Ci, Zi = obs.cam2base_view[i], obs.object2cam[i]
         factors.append(_camera_factor(vis, key_e, key_x[trial_place[i]], Ci, Zi))
         graph.add(factors[-1])
+    S, Sc = obs.survey_object2cam, obs.survey_cam2base
+    key_s = gtsam.symbol("s", 0)
+    survey_factors: list[gtsam.CustomFactor] = []
+    if S is not None and Sc is not None and len(S):
+        initial.insert(key_s, _pose3(_medoid(Sc @ E0 @ S, s.vision_sigma)))
+        for Ck, Zk in zip(Sc, S, strict=True):
+            survey_factors.append(_camera_factor(vis, key_e, key_s, Ck, Zk))
+            graph.add(survey_factors[-1])
     mk = _noise(s.marker_sigma, s.robust, s.huber_k)
     marker_factor = np.full(n, -1)
     if M is not None and Cc is not None:
@@ -594,6 +633,13 @@ def refine_grasps(obs: GraspObservations, settings: RefineSettings | None = None
         iterations=int(optimizer.iterations()),
         initial_error=float(graph.error(initial)),
         final_error=float(graph.error(result)),
+        survey_object2base=result.atPose3(key_s).matrix() if survey_factors else None,
+        survey_residual=np.array(
+            [
+                np.linalg.norm(np.asarray(f.unwhitenedError(result)) / np.repeat(s.vision_sigma, 3))
+                for f in survey_factors
+            ]
+        ),
     )
 
 

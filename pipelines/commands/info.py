@@ -1,10 +1,13 @@
-"""Print what an edgeparts file holds, from its header alone (no arrays are loaded).
+"""Print what an edgeparts file or a recorded bag holds.
 
-Reads densities, object models, libraries, part dictionaries and transferred grasps; lengths
-are shown in mm.
+Model files (densities, object models, libraries, part dictionaries, transferred grasps)
+are summarised from their header alone (no arrays are loaded); lengths are shown in mm.
+Bags (ROS1 .bag, ROS2 .mcap / .db3 or a bag folder) get their topics, types, counts, time
+span, the stereo pairs and trials ingest would use, and what is missing for ingestion.
 
 Example:
   edgeparts info demo_output/mug_surface.npz models/*.npz parts.npz
+  edgeparts info sample_data/pan.bag --config robot.toml
 """
 
 from __future__ import annotations
@@ -31,6 +34,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "files", nargs="+", type=Path, metavar="FILE", help="an edgeparts .npz file"
     )
     parser.add_argument("--json", action="store_true", help="print the raw JSON header")
+    parser.add_argument("--config", type=Path, metavar="TOML", help="topic and frame names of bags")
+
+
+_BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def is_bag(path: Path) -> bool:
+    """True for a ROS1 .bag, a ROS2 .mcap / .db3 file, or a ROS2 bag folder."""
+    return path.suffix.lower() in _BAG_SUFFIXES or (path / "metadata.yaml").is_file()
+
+
+def _print_bag(path: Path, config_path: Path | None) -> None:
+    from edgeparts.bags import RecordingConfig, open_recording
+
+    config = RecordingConfig.from_toml(config_path) if config_path else None
+    with open_recording([path], config) as rec:
+        print(rec.summary().format())
 
 
 def _mm(value: Any) -> str:
@@ -94,7 +114,12 @@ def _print_model(path: Path, header: Mapping[str, Any]) -> None:
     print(f"  visual      {_kernel(header.get('visual'))}")
     print(f"  grasp kde   {_kernel(header.get('grasps'))}")
     for key, value in _pairs(header.get("metadata")):
-        print(f"  {key:<11} {value}")
+        print(f"  {key:<11} {_short(value)}")
+
+
+def _short(text: str, limit: int = 200) -> str:
+    """Long metadata values (per-trial lists) cut to ``limit`` characters; --json has all."""
+    return text if len(text) <= limit else text[: limit - 25] + f"... ({len(text)} chars)"
 
 
 def _print_library(path: Path, header: Mapping[str, Any]) -> None:
@@ -175,6 +200,9 @@ _SUMMARIES: dict[str, tuple[int, Callable[[Path, Mapping[str, Any]], None]]] = {
 def run(args: argparse.Namespace) -> int:
     """Print a summary of each file's header."""
     for path in args.files:
+        if is_bag(path):
+            _print_bag(path, args.config)
+            continue
         header = io.read_header(path)
         if args.json:
             print(json.dumps(header, indent=2, sort_keys=True))
