@@ -296,6 +296,9 @@ def _demo_bags(output: Path, sample_data: Path, seed: int, report: DemoReport) -
         )
         raise InputError(msg)
     output.mkdir(parents=True, exist_ok=True)
+    from edgeparts.pipelines.ingest_replay import replay_ingest
+    from edgeparts.pipelines.real_robot import run_real_robot
+
     models = {}
     for name in _RECORDINGS:
         path = sample_data / name
@@ -303,6 +306,9 @@ def _demo_bags(output: Path, sample_data: Path, seed: int, report: DemoReport) -
         result = ingest(path, rng=np.random.default_rng([seed, 7]))
         model, rep = result.model, result.report
         models[model.name] = model
+        if model.name == "pan":
+            replay = replay_ingest(output / "pan_ingest.rrd", [path], result, max_images=6)
+            report.files.append(replay)
         report.files.append(io.save_model(output / f"{model.name}.npz", model))
         report.add(
             f"ingest {name}",
@@ -351,6 +357,30 @@ def _demo_bags(output: Path, sample_data: Path, seed: int, report: DemoReport) -
     )
     rrd = viz.replay_ranking(output / "parts.rrd", library, dictionary, ranking, key={"seed": seed})
     report.files.append(rrd)
+
+    # Sec. V-B, Fig. 11 at a reduced scale: pan parts scored on the knife and vice versa.
+    start = time.perf_counter()
+    real = run_real_robot(
+        models["pan"],
+        models["knife"],
+        output / "real_robot",
+        n_parts=30,
+        seed=seed,
+        n_samples=1500,
+        workers=1,
+        progress=None,
+    )
+    for role, other in (("knife", "pan"), ("pan", "knife")):
+        best, optimum = real["best"][role], real["optimum"][role]
+        verdict = "an interior optimum" if optimum and optimum["appears"] else "no interior optimum"
+        report.add(
+            f"real-robot analogue: {role} parts on the {other} (Fig. 11)",
+            f"best {best['diameter_mm']:.0f} mm part, generality {best['generality']:.3f} "
+            f"+/- {best['stderr']:.3f}; {verdict} over 30 parts",
+        )
+    report.add("real-robot analogue time", f"{time.perf_counter() - start:.1f} s")
+    for fig in ("fig11a.png", "fig11b.png", "fig12.png", "fig13.png", "real_robot.md"):
+        report.files.append(output / "real_robot" / fig)
 
 
 def _demo_stereo(output: Path, seed: int, report: DemoReport) -> None:

@@ -17,23 +17,35 @@ grasps (K = 1) coloured by success (docs/replay.md).
 Example:
   edgeparts experiment paper-sim -o paper_sim --workers 2 --seed 0
   edgeparts experiment paper-sim -o small --grasps 2000 --parts 20 --eval-grasps 500
+
+real-robot: Sec. V-B on two objects explored by a robot (the pan and the knife; a recording
+is ingested first, an .npz model file is loaded). --parts parts are cut from each object and
+scored on the other; writes pan_parts.csv, knife_parts.csv, Fig. 11a/b (generality against
+part diameter), Fig. 12 (the best knife part), Fig. 13 (three pan parts), real_robot.md (the
+best parts and whether generality peaks at an intermediate size) and real_robot.json.
+
+Example:
+  edgeparts experiment real-robot -o real_robot --parts 100 --seed 0 --workers 2
+  edgeparts experiment real-robot --pan models/pan.npz --knife models/knife.npz -o rr
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 from edgeparts.errors import InputError
 
 NAME = "experiment"
-HELP = "reproduce the paper's experiments (paper-sim: Tables I-III)"
+HELP = "reproduce the paper's experiments (paper-sim: Tables I-III; real-robot: Fig. 11-13)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Register ``edgeparts experiment paper-sim``."""
+    """Register ``edgeparts experiment paper-sim`` and ``edgeparts experiment real-robot``."""
     sub = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
     e = sub.add_parser(
         "paper-sim",
@@ -60,6 +72,92 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
     e.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
     e.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording")
+    r = sub.add_parser(
+        "real-robot",
+        help="Sec. V-B: generality of pan parts on the knife and knife parts on the pan",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    r.add_argument(
+        "--pan", type=Path, default=Path("sample_data/pan.bag"), help="recording or .npz"
+    )
+    r.add_argument(
+        "--knife", type=Path, default=Path("sample_data/knife.mcap"), help="recording or .npz"
+    )
+    r.add_argument("-o", "--output", type=Path, default=Path("real_robot"), help="folder")
+    r.add_argument("--parts", type=int, default=100, help="parts cut from each object (100)")
+    r.add_argument("--samples", type=int, default=4000, help="Monte Carlo samples (4000)")
+    r.add_argument("--c", type=float, default=5.0, help="exponent of Eq. 7 (5)")
+    r.add_argument("--min-points", type=int, default=20, help="fewest points of a part (20)")
+    r.add_argument(
+        "--grasp-bandwidth",
+        type=float,
+        nargs=2,
+        metavar=("MM", "DEG"),
+        help="refit both grasp densities with this kernel first (default: the models' own)",
+    )
+    r.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    r.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
+    r.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
+    r.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording")
+
+
+def run_real_robot_command(args: argparse.Namespace) -> int:
+    """Ingest or load the two models, run Sec. V-B and print the best parts."""
+    from edgeparts.pipelines.commands.ingest import progress_bar
+    from edgeparts.pipelines.real_robot import load_object, run_real_robot
+
+    if args.output.exists() and not args.output.is_dir():
+        msg = f"--output {args.output} is a file; give a folder."
+        raise InputError(msg)
+    bandwidth = None
+    if args.grasp_bandwidth is not None:
+        mm, deg = args.grasp_bandwidth
+        if not (mm > 0 and deg > 0):
+            msg = f"Expected --grasp-bandwidth MM DEG both > 0, got {mm} {deg}."
+            raise InputError(msg)
+        bandwidth = (1e-3 * mm, math.radians(deg))
+    print(f"edgeparts experiment real-robot: seed {args.seed}, output {args.output}/")
+    started = time.perf_counter()
+    models, inputs = [], {}
+    for role in ("pan", "knife"):
+        path = getattr(args, role)
+        print(f"{role}: {path}", file=sys.stderr)
+        model, info = load_object(path, seed=args.seed, progress=progress_bar(False))
+        models.append(model)
+        inputs[role] = info
+    result = run_real_robot(
+        models[0],
+        models[1],
+        args.output,
+        n_parts=args.parts,
+        seed=args.seed,
+        n_samples=args.samples,
+        c=args.c,
+        min_points=args.min_points,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        grasp_bandwidth=bandwidth,
+        inputs=inputs,
+        rrd=args.rrd,
+    )
+    print("| object | points | grasps | best part: diameter mm | generality | interior optimum |")
+    print("|---|---|---|---|---|---|")
+    for role, model in zip(("pan", "knife"), models, strict=True):
+        best, test = result["best"][role], result["optimum"][role]
+        verdict = "n/a" if test is None else ("yes" if test["appears"] else "no")
+        print(
+            f"| {model.name} | {model.n_points} | {model.n_grasps} | {best['diameter_mm']:.1f} "
+            f"| {best['generality']:.3f} +/- {best['stderr']:.3f} | {verdict} |"
+        )
+    if args.rrd is not None:
+        print(f"wrote {args.rrd} (rerun recording)")
+    total = time.perf_counter() - started
+    print(
+        f"wall time {total:.1f} s (scoring {result['wall_time_s']:.1f} s); report, tables and "
+        f"figures in {args.output}/"
+    )
+    return 0
 
 
 def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
@@ -97,6 +195,8 @@ def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     """Run the experiment and print its tables."""
+    if args.experiment == "real-robot":
+        return run_real_robot_command(args)
     from edgeparts.sim.experiment import ExperimentConfig, dynamic_check, run_paper_sim
     from edgeparts.sim.simulate import SimSettings
 
