@@ -14,16 +14,18 @@ Per case (one recording), after the file is read once to warm the OS cache:
   ``messages(connections=<the two image connections>)`` iterated touching ``len(rawdata)``,
   no deserialisation;
 - **ours**: image messages per second (both images of each pair) of
-  ``open_recording(path)`` + ``Recording.stereo_pairs()`` end to end: open, pair by header
-  stamp (a pass over the image messages that parses only their headers), read, deserialise and
-  decode to numpy arrays;
-- **ours, decode pass**: the same pass with the pairing already done (``pair_stamps()``
-  called first, outside the timing), i.e. what ``stereo_pairs`` itself costs;
+  ``open_recording(path)`` + ``for pair in rec.stereo_pairs(): ...`` end to end: open, then
+  one pass over the two image topics that pairs the frames by header stamp as they come
+  and reads, deserialises and decodes each pair to numpy arrays as it completes;
+- **ours, decode pass**: ``stereo_pairs`` with the pairing already done (``pair_stamps()``
+  called first, outside the timing), i.e. the pass that decodes the pairs of a known pairing
+  (as ``edgeparts ingest`` does for the pairs it selects);
 - **imdecode**: for png / jpeg, messages per second of ``cv2.imdecode`` alone on the same
   bytes, the floor that rosbags' raw rate does not pay; **ideal** = the rate of a raw read
   plus that decode, ``1 / (1 / raw + 1 / imdecode)``;
-- **pairing**: images per second of ``open_recording`` + ``pair_stamps()`` alone (the
-  header pass; ours = pairing followed by the decode pass);
+- **pairing**: images per second of ``open_recording`` + ``pair_stamps()`` alone (one pass
+  over the two image topics that parses only the headers; pairing followed by the decode
+  pass is the two-pass way, ``stereo_pairs(stamps)`` after ``pair_stamps()``);
 - **peak RSS** of a child process doing one end-to-end pass (``ru_maxrss`` of that child, via
   a small launcher process and ``os.wait4``), next to the child's RSS after its imports and
   the recording's size: decoding streams, it does not hold the recording in memory.
@@ -33,7 +35,7 @@ After one untimed run of each pass, every timing is repeated ``--repeats`` times
 shared; the best run is the least disturbed); wall clock, one thread (OpenCV and BLAS
 limited to one). ``--profile`` prints a cProfile of each case's end-to-end pass. The target
 is ours >= 80 % of the raw rate; for compressed images the ratio is dominated by PNG / JPEG
-decoding, so the table also gives ours / ideal.
+decoding, so the table also gives ours / ideal, and their target is ours >= 80 % of ideal.
 
 A second table (unless ``--no-samples``): per recording in ``--samples`` (default
 ``sample_data/``; ``*.bag``, ``*.mcap``, ``*.db3``), the wall time and peak RSS of
@@ -183,7 +185,8 @@ def raw_pass(path: Path, topics: Sequence[str]) -> int:
 
 
 def our_pass(path: Path) -> int:
-    """open_recording + stereo_pairs end to end. Returns the number of images decoded."""
+    """open_recording + the single stereo_pairs pass (pairing on the fly, decoding each
+    pair) end to end. Returns the number of images decoded."""
     n = 0
     with open_recording(path) as rec:
         for pair in rec.stereo_pairs():
@@ -439,11 +442,13 @@ def _fmt_case(r: CaseResult) -> str:
     flag = "" if ratio["wall"] >= 0.8 else " below"
     if "imdecode" not in r.timings:
         imd, ideal, vs_ideal = "-", "-", "-"
-    else:
+    else:  # compressed: the target is against one raw read + imdecode, not the raw read
+        flag = ""
         imd, ideal = f"{r.rate('imdecode'):.0f}", f"{r.ideal():.0f}"
         vs_ideal = (
             f"{100 * r.rate('ours') / r.ideal():.0f} % "
             f"({100 * r.rate('ours', 'cpu') / r.ideal('cpu'):.0f} %)"
+            + ("" if r.rate("ours") >= 0.8 * r.ideal() else " below")
         )
     return (
         f"| {r.storage} | {r.fmt} | {r.images} | {r.size_mb:.0f} | {r.rate('raw'):.0f} | "
@@ -527,12 +532,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\n".join(rows))
         print(
             "\nmsg/s counts image messages (both sides). raw: rosbags reading the raw bytes "
-            "only; ours: open_recording + pairing + stereo_pairs (read, deserialise, decode); "
-            "pairing: open_recording + pair_stamps (header pass); decode pass: stereo_pairs "
-            "with the pairing done; imdecode: cv2.imdecode alone; ideal: one raw read + "
+            "only; ours: open_recording + one stereo_pairs pass (pairing on the fly, read, "
+            "deserialise, decode); pairing: open_recording + pair_stamps (one header pass); "
+            "decode pass: stereo_pairs with the pairing done; imdecode: cv2.imdecode alone; "
+            "ideal: one raw read + "
             "imdecode. Rates from the best wall time of the repeats; ratios in parentheses from "
             "the best process CPU times (less sensitive to other jobs). Target: ours >= 80 % "
-            "of raw (below: missed)."
+            "of raw for raw images, of ideal for png / jpeg (below: missed)."
         )
         if not args.no_samples:
             one, five, _ = os.getloadavg()

@@ -7,6 +7,10 @@ Colour images come out as BGR (OpenCV's order), whatever order the message used.
 
 from __future__ import annotations
 
+import struct
+import sys
+from collections.abc import Callable
+from types import SimpleNamespace
 from typing import Any
 
 import cv2
@@ -24,22 +28,23 @@ __all__ = [
     "decode_image",
     "encode_compressed",
     "encode_raw",
+    "image_decoder",
 ]
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
 
-# encoding -> (numpy dtype name, channels, channel order to BGR or None)
-_ENCODINGS: dict[str, tuple[str, int, list[int] | None]] = {
+# encoding -> (numpy dtype name, channels, the BGR channels as a slice, or None if already)
+_ENCODINGS: dict[str, tuple[str, int, slice | None]] = {
     "mono8": ("u1", 1, None),
     "8UC1": ("u1", 1, None),
     "mono16": ("u2", 1, None),
     "16UC1": ("u2", 1, None),
     "bgr8": ("u1", 3, None),
     "8UC3": ("u1", 3, None),
-    "rgb8": ("u1", 3, [2, 1, 0]),
-    "bgra8": ("u1", 4, [0, 1, 2]),
-    "rgba8": ("u1", 4, [2, 1, 0]),
+    "rgb8": ("u1", 3, slice(None, None, -1)),
+    "bgra8": ("u1", 4, slice(0, 3)),
+    "rgba8": ("u1", 4, slice(2, None, -1)),
 }
 IMAGE_ENCODINGS = tuple(_ENCODINGS)
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -70,7 +75,11 @@ def decode_image(msg: Any, msgtype: str, *, source: str = "image") -> np.ndarray
     ndarray
         ``(h, w)`` uint8 for mono8 / 8UC1, ``(h, w)`` uint16 for mono16 / 16UC1, ``(h, w, 3)``
         uint8 BGR for bgr8 / rgb8 / bgra8 / rgba8 / 8UC3 (alpha dropped); a compressed image
-        decodes to what it holds (mono, 16-bit PNG or BGR). A new, writable array.
+        decodes to what it holds (mono, 16-bit PNG or BGR). Read-only, C-contiguous, native
+        byte order: a zero-copy view of ``msg.data`` when the rows are unpadded, in native
+        byte order and already mono or BGR (e.g. bgr8, mono8), else one copy of it (padded
+        rows, big-endian 16 bits, rgb8 / bgra8 / rgba8, compressed). Call ``.copy()`` to
+        write into it; the view keeps the message's buffer alive.
 
     Raises
     ------
@@ -99,11 +108,11 @@ def _decode_raw(msg: Any, source: str) -> np.ndarray:
         valid = ", ".join(IMAGE_ENCODINGS)
         text = f"Unsupported encoding {encoding!r} of {source}; valid encodings are {valid}."
         raise InputError(text)
-    dtype_name, channels, order = _ENCODINGS[encoding]
+    dtype_name, channels, bgr = _ENCODINGS[encoding]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     dtype = np.dtype(dtype_name).newbyteorder(">" if msg.is_bigendian else "<")
     row = width * channels * dtype.itemsize
-    data = np.asarray(msg.data, dtype=np.uint8).ravel()
+    data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
     if height <= 0 or width <= 0 or step < row or data.size != step * height:
         text = (
             f"Expected {height} rows of step >= {row} bytes ({width} x {channels} x "
@@ -111,14 +120,19 @@ def _decode_raw(msg: Any, source: str) -> np.ndarray:
             f"{data.size} bytes."
         )
         raise FileFormatError(text)
-    rows = data.reshape(height, step)[:, :row]
-    img = np.ascontiguousarray(rows).view(dtype).reshape(height, width, channels)
-    img = img.astype(dtype.newbyteorder("="), copy=True)
-    if channels == 1:
-        return img[:, :, 0].copy()
-    if order is not None:
-        img = img[:, :, order]
-    return np.ascontiguousarray(img[:, :, :3])
+    shape = (height, width) if channels == 1 else (height, width, channels)
+    native = dtype.itemsize == 1 or dtype.isnative
+    if step == row and native and bgr is None and data.flags.c_contiguous:
+        img = data.view(dtype.newbyteorder("=")).reshape(shape)  # zero copy
+    else:
+        # A strided view (padding dropped, channels reordered), then the one copy.
+        rows = data.reshape(height, step)[:, :row]
+        view = rows.view(dtype).reshape(shape)
+        if bgr is not None:
+            view = view[:, :, bgr]
+        img = np.array(view, dtype=dtype.newbyteorder("="), order="C")
+    img.flags.writeable = False
+    return img
 
 
 def _decode_compressed(msg: Any, source: str) -> np.ndarray:
@@ -139,7 +153,180 @@ def _decode_compressed(msg: Any, source: str) -> np.ndarray:
         img = img[:, :, :3]
     if img.ndim == 3 and img.shape[2] == 1:
         img = img[:, :, 0]
-    return np.ascontiguousarray(img)
+    img = np.ascontiguousarray(img)
+    img.flags.writeable = False
+    return img
+
+
+# ----------------------------------------------------------------------------- fast parsing
+# sensor_msgs/Image and CompressedImage have a fixed layout; parsing it directly is several
+# times cheaper than rosbags' generated deserialisers (and needs no code generation per
+# recording). Used only when the recording's definition of the type is the standard one.
+
+_TIME = (("sec", "int32"), ("nanosec", "uint32"))
+_HEADER = {
+    True: (("seq", "uint32"), ("stamp", _TIME), ("frame_id", "string")),
+    False: (("stamp", _TIME), ("frame_id", "string")),
+}
+_BODIES = {
+    IMAGE_TYPE: (
+        ("height", "uint32"),
+        ("width", "uint32"),
+        ("encoding", "string"),
+        ("is_bigendian", "uint8"),
+        ("step", "uint32"),
+        ("data", "uint8[]"),
+    ),
+    COMPRESSED_IMAGE_TYPE: (("format", "string"), ("data", "uint8[]")),
+}
+_STRUCTS = {
+    e: tuple(struct.Struct(e + f) for f in ("iII", "I", "III", "II")) for e in ("<", ">")
+}  # header (sec, nanosec, frame_id length), a length, (height, width, length), two uint32
+_ROS1_HEADER = struct.Struct("<IIII")  # seq, sec, nsec, frame_id length
+_ROS1_TAIL = struct.Struct("<BII")  # is_bigendian, step, data length
+_FIELDS = {False: ("height", "width", "encoding", "is_bigendian", "step"), True: ("format",)}
+_BIG_ENDIAN = sys.byteorder == "big"
+# encodings decoded as a view of the message: (native dtype, channels)
+_ZERO_COPY: dict[str, tuple[np.dtype[Any], int]] = {
+    "mono8": (np.dtype("u1"), 1),
+    "8UC1": (np.dtype("u1"), 1),
+    "mono16": (np.dtype("=u2"), 1),
+    "16UC1": (np.dtype("=u2"), 1),
+    "bgr8": (np.dtype("u1"), 3),
+    "8UC3": (np.dtype("u1"), 3),
+}
+
+
+def _layout(fielddefs: Any, typename: str, depth: int = 0) -> tuple[Any, ...] | None:
+    """The (name, type) tree of a message type in a rosbags typestore; None if it holds
+    anything but base types, uint8 sequences and nested messages."""
+    if typename not in fielddefs or depth > 4:
+        return None
+    out: list[tuple[str, Any]] = []
+    for name, (kind, desc) in fielddefs[typename][1]:
+        kind_name = getattr(kind, "name", str(kind))
+        if kind_name == "BASE":
+            out.append((name, desc[0]))
+        elif kind_name == "NAME":
+            sub = _layout(fielddefs, desc, depth + 1)
+            if sub is None:
+                return None
+            out.append((name, sub))
+        elif kind_name == "SEQUENCE" and getattr(desc[0][0], "name", "") == "BASE":
+            out.append((name, f"{desc[0][1][0]}[]"))
+        else:
+            return None
+    return tuple(out)
+
+
+def image_decoder(
+    typestore: Any, msgtype: str, *, ros1: bool
+) -> Callable[[bytes, str], tuple[np.ndarray, str]] | None:
+    """A fast decoder of serialised ``msgtype`` messages (``sensor_msgs/msg/Image`` or
+    ``CompressedImage``), or None when the typestore's definition of the type is not the
+    standard one (then deserialise with rosbags and use :func:`decode_image`).
+
+    ``decoder(raw, source)`` returns ``(image, frame_id)``: the image as
+    :func:`decode_image` returns it (a read-only view of ``raw`` when no copy is needed) and
+    ``header.frame_id``; it raises :class:`FileFormatError` for a malformed message, naming
+    ``source``.
+    """
+    kind = msgtype if "/msg/" in msgtype else msgtype.replace("/", "/msg/", 1)
+    body = _BODIES.get(kind)
+    if body is None:
+        return None
+    fields = getattr(typestore, "fielddefs", {})
+    if _layout(fields, msgtype) != (("header", _HEADER[ros1]), *body):
+        return None
+    compressed = kind == COMPRESSED_IMAGE_TYPE
+    split = _parse_ros1 if ros1 else _parse_cdr
+
+    def decode(raw: bytes, source: str) -> tuple[np.ndarray, str]:
+        if not isinstance(raw, bytes):  # rosbags' readers give bytes; a view works as one
+            raw = bytes(raw)
+        try:
+            sec, nanosec, frame, f, at, n = split(raw, compressed)
+        except (struct.error, ValueError, IndexError, UnicodeDecodeError) as err:
+            text = " ".join(str(err).split()).rstrip(".") or type(err).__name__
+            what = f"Cannot parse the {msgtype} message of {len(raw)} bytes of {source}: {text}."
+            raise FileFormatError(what) from None
+        view = None if compressed else _ZERO_COPY.get(f[2])
+        if view is not None:
+            height, width, _, big, step = f
+            dtype, channels = view
+            size = height * width * channels
+            native = dtype.itemsize == 1 or bool(big) == _BIG_ENDIAN
+            if height > 0 and width > 0 and native and step * height == n == size * dtype.itemsize:
+                img = np.frombuffer(raw, dtype, count=size, offset=at)
+                img = img.reshape((height, width) if channels == 1 else (height, width, channels))
+                img.flags.writeable = False
+                return img, frame
+        header = SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nanosec), frame_id=frame)
+        data = np.frombuffer(raw, np.uint8, count=n, offset=at)
+        names = (
+            ("format",) if compressed else ("height", "width", "encoding", "is_bigendian", "step")
+        )
+        msg = SimpleNamespace(header=header, data=data, **dict(zip(names, f, strict=True)))
+        return decode_image(msg, msgtype, source=source), frame
+
+    return decode
+
+
+# (sec, nanosec, frame_id, fields, data offset, data length); fields are (height, width,
+# encoding, is_bigendian, step) of an Image, (format,) of a CompressedImage
+_Parsed = tuple[int, int, str, tuple[Any, ...], int, int]
+
+
+def _parse_cdr(raw: bytes, compressed: bool) -> _Parsed:
+    if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
+        msg = "invalid or unsupported CDR encapsulation"
+        raise ValueError(msg)
+    header, u32, three, two = _STRUCTS["<" if raw[1] else ">"]
+    sec, nanosec, n = header.unpack_from(raw, 4)
+    frame = raw[16 : 16 + n - 1].decode()
+    pos = (16 + n + 3) & ~3
+    if compressed:
+        (n,) = u32.unpack_from(raw, pos)
+        fields: tuple[Any, ...] = (raw[pos + 4 : pos + 3 + n].decode(),)
+        pos = (pos + 4 + n + 3) & ~3
+        (n,) = u32.unpack_from(raw, pos)
+        pos += 4
+    else:
+        height, width, n = three.unpack_from(raw, pos)
+        encoding = raw[pos + 12 : pos + 11 + n].decode()
+        pos += 12 + n
+        big = raw[pos]
+        step, n = two.unpack_from(raw, (pos + 4) & ~3)
+        pos = ((pos + 4) & ~3) + 8
+        fields = (height, width, encoding, big, step)
+    if not 0 <= len(raw) - (pos + n) <= 3:
+        msg = f"expected {pos + n} to {pos + n + 3} bytes for {n} data bytes"
+        raise ValueError(msg)
+    return sec, nanosec, frame, fields, pos, n
+
+
+def _parse_ros1(raw: bytes, compressed: bool) -> _Parsed:
+    _, sec, nanosec, n = _ROS1_HEADER.unpack_from(raw, 0)
+    frame = raw[16 : 16 + n].decode()
+    pos = 16 + n
+    if compressed:
+        u32 = _STRUCTS["<"][1]
+        (n,) = u32.unpack_from(raw, pos)
+        fields: tuple[Any, ...] = (raw[pos + 4 : pos + 4 + n].decode(),)
+        pos += 4 + n
+        (n,) = u32.unpack_from(raw, pos)
+        pos += 4
+    else:
+        height, width, n = _STRUCTS["<"][2].unpack_from(raw, pos)
+        encoding = raw[pos + 12 : pos + 12 + n].decode()
+        pos += 12 + n
+        big, step, n = _ROS1_TAIL.unpack_from(raw, pos)
+        pos += 9
+        fields = (height, width, encoding, big, step)
+    if len(raw) != pos + n:
+        msg = f"expected {pos + n} bytes for {n} data bytes"
+        raise ValueError(msg)
+    return sec, nanosec, frame, fields, pos, n
 
 
 def _check_image(image: object, name: str) -> np.ndarray:

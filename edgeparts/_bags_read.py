@@ -2,8 +2,13 @@
 
 :func:`open_recording` opens one or more bags of one storage as a :class:`Recording`.
 Stereo frames are paired by header stamp (never bag time) within
-``RecordingConfig.stereo_tolerance_ns``; the pairing reads only the headers, and
-:meth:`Recording.stereo_pairs` decodes only the requested pairs. Every error rosbags raises
+``RecordingConfig.stereo_tolerance_ns``. :meth:`Recording.pair_stamps` reads only the
+headers, in one pass over both image topics; :meth:`Recording.stereo_pairs` decodes only the
+requested pairs, and without a request it is one pass that pairs the frames as they come
+(:class:`_PairWindow`) and decodes each pair as it completes. Image messages of the standard
+definition are decoded from their bytes (no rosbags deserialisation; raw images as views of
+the message where possible); other messages are deserialised from a memoryview (no copy of
+the message). Every error rosbags raises
 on a corrupt or truncated file becomes a one-line :class:`~edgeparts.errors.FileFormatError`
 naming the path.
 """
@@ -39,7 +44,8 @@ from edgeparts._bags_contract import (
     outcome_from_json,
     wxyz_from_ros_quaternion,
 )
-from edgeparts._bags_decode import camera_info_from_msg, decode_image
+from edgeparts._bags_decode import camera_info_from_msg, decode_image, image_decoder
+from edgeparts._bags_pairing import _PairWindow
 from edgeparts._bags_summary import summarize
 from edgeparts._bags_tf import TfBuffer
 from edgeparts._bags_values import (
@@ -70,6 +76,10 @@ _ROSBAGS_ERRORS = (
     ValueError,
     RuntimeError,
 )
+
+
+_ROS1_STAMP = struct.Struct("<II")  # after the uint32 seq
+_CDR_STAMP = (struct.Struct(">iI"), struct.Struct("<iI"))  # after the 4-byte encapsulation
 
 
 @dataclass
@@ -132,9 +142,11 @@ class Recording:
         except EdgepartsError:
             raise
         except _ROSBAGS_ERRORS as err:
-            text = " ".join(str(err).split()) or type(err).__name__
-            msg = f"Cannot read the recording {self._where}: {text.rstrip('.')}."
-            raise FileFormatError(msg) from err
+            raise self._file_error(err) from err
+
+    def _file_error(self, err: BaseException) -> FileFormatError:
+        text = " ".join(str(err).split()) or type(err).__name__
+        return FileFormatError(f"Cannot read the recording {self._where}: {text.rstrip('.')}.")
 
     def close(self) -> None:
         """Close the bags (idempotent)."""
@@ -182,8 +194,13 @@ class Recording:
             yield from self._reader.messages(connections=conns, start=start, stop=stop)
 
     def _deserialize(self, raw: bytes, msgtype: str) -> Any:
+        # rosbags' CDR deserialiser slices off the 4-byte encapsulation header: on bytes
+        # that copies the message, on a memoryview it does not (array fields then view it).
+        store = self._reader.typestore
         with self._reading():
-            return self._reader.deserialize(raw, msgtype)
+            if self._ros1:
+                return store.deserialize_ros1(raw, msgtype)
+            return store.deserialize_cdr(memoryview(raw), msgtype)
 
     def _missing_topic(self, topic: str, what: str) -> InputError:
         present = ", ".join(sorted(self.topic_types())) or "none"
@@ -267,32 +284,44 @@ class Recording:
 
     # ------------------------------------------------------------------------- stereo
 
-    def _side(self, side: str) -> _Side:
-        key = f"side-{side}"
-        if key not in self._cache:
+    def _image_topics(self) -> tuple[str, str]:
+        """The (left, right) image topics, raising if one is missing."""
+        topics = []
+        for k, side in enumerate(("left", "right")):
             topic = self.image_topic(side)
             if topic is None:
-                configured = self.config.image_topics()[("left", "right").index(side)]
-                raise self._missing_topic(configured, f"{side} image")
-            conns = self._connections(topic)
-            stamps, bags = [], []
-            for _, t, raw in self._messages(conns):
-                with self._reading():
-                    stamps.append(header_stamp(raw, self._ros1))
-                bags.append(t)
-            s = np.asarray(stamps, dtype=np.int64)
-            b = np.asarray(bags, dtype=np.int64)
-            order = np.argsort(s, kind="stable")
-            s, b = s[order], b[order]
-            unique = np.append(True, s[1:] != s[:-1]) if s.size else np.zeros(0, bool)
-            self._cache[key] = _Side(
-                topic, conns[0].msgtype, s[unique], b[unique], int((~unique).sum())
-            )
-        return self._cache[key]
+                raise self._missing_topic(self.config.image_topics()[k], f"{side} image")
+            topics.append(topic)
+        return topics[0], topics[1]
+
+    def _sides(self) -> tuple[_Side, _Side]:
+        """The header stamps of both image topics, read in one pass over the two."""
+        if "sides" not in self._cache:
+            topics = self._image_topics()
+            conns = [self._connections(t) for t in topics]
+            stamps: tuple[list[int], list[int]] = ([], [])
+            bags: tuple[list[int], list[int]] = ([], [])
+            left_ids = {id(c) for c in conns[0]}
+            with self._reading():
+                for conn, t, raw in self._messages(conns[0] + conns[1]):
+                    k = 0 if id(conn) in left_ids else 1
+                    stamps[k].append(header_stamp(raw, self._ros1))
+                    bags[k].append(t)
+            sides = []
+            for k in (0, 1):
+                s = np.asarray(stamps[k], dtype=np.int64)
+                b = np.asarray(bags[k], dtype=np.int64)
+                order = np.argsort(s, kind="stable")
+                s, b = s[order], b[order]
+                unique = np.append(True, s[1:] != s[:-1]) if s.size else np.zeros(0, bool)
+                msgtype = conns[k][0].msgtype
+                sides.append(_Side(topics[k], msgtype, s[unique], b[unique], int((~unique).sum())))
+            self._cache["sides"] = (sides[0], sides[1])
+        return self._cache["sides"]
 
     def _pairing(self) -> _Pairing:
         if "pairing" not in self._cache:
-            left, right = self._side("left"), self._side("right")
+            left, right = self._sides()
             i, j = pair_by_stamp(left.stamps, right.stamps, self.config.stereo_tolerance_ns)
             self._cache["pairing"] = _Pairing(
                 left.stamps[i],
@@ -307,8 +336,9 @@ class Recording:
     def pair_stamps(self) -> np.ndarray:
         """(n,) int64 sorted header stamps (the left image's) of the stereo pairs, ns.
 
-        Read from the message headers only (no image is decoded). A left and a right frame
-        pair when their stamps are mutual nearest within ``config.stereo_tolerance_ns``.
+        Read from the message headers only (no image is decoded), in one pass over both
+        image topics. A left and a right frame pair when their stamps are mutual nearest
+        within ``config.stereo_tolerance_ns``.
 
         Raises
         ------
@@ -328,15 +358,30 @@ class Recording:
         stamps_ns: Sequence[int] | np.ndarray | None = None,
         *,
         progress: Callable[[int, int], object] | None = None,
+        select: Callable[[int], bool] | None = None,
     ) -> Iterator[StereoPair]:
         """Decode stereo pairs, in stamp order.
+
+        Without ``stamps_ns``, and unless :meth:`pair_stamps` was called before, this is one
+        pass over the two image topics that pairs the frames as they come (a small window
+        of not-yet-paired frames, their raw bytes only) and decodes each pair as it
+        completes; for a recording whose image messages are in header-stamp order up to a
+        few frames it yields the pairs of :meth:`pair_stamps`, and then :meth:`pair_stamps`
+        needs no second pass. A frame arriving more than a few frames out of order is
+        counted as unpaired. With ``stamps_ns`` (or after :meth:`pair_stamps`), the pairing
+        of :meth:`pair_stamps` is used and only the span of the requested pairs is read.
 
         Parameters
         ----------
         stamps_ns : array_like of shape (m,), int nanoseconds, optional
             Stamps from :meth:`pair_stamps` (default: all of them). Only these are decoded.
         progress : callable, optional
-            Called as ``progress(done, total)`` after each yielded pair.
+            Called as ``progress(done, total)`` after each yielded pair. In the single
+            pass, ``total`` is an upper bound (the smaller image topic's message count, or
+            the number of selected pairs known so far) until a last ``progress(done, done)``.
+        select : callable, optional
+            ``select(stamp_ns) -> bool`` on each pair's stamp: only the pairs it accepts are
+            decoded and yielded (default: all).
 
         Yields
         ------
@@ -345,8 +390,10 @@ class Recording:
         Raises
         ------
         InputError
-            If a requested stamp is not a pair stamp.
+            If a requested stamp is not a pair stamp or an image topic is missing.
         """
+        if stamps_ns is None and "pairing" not in self._cache:
+            return self._stream_pairs(self._image_topics(), progress, select)
         p = self._pairing()
         if stamps_ns is None:
             index = np.arange(p.left.size)
@@ -359,7 +406,97 @@ class Recording:
                 stamp = int(want[np.argmax(bad)])
                 msg = f"No stereo pair at {stamp} ns in {self._where}; use pair_stamps()."
                 raise InputError(msg)
+        if select is not None:
+            index = index[[bool(select(int(s))) for s in p.left[index]]]
         return self._decode_pairs(index, progress)
+
+    def _decoder(self, msgtype: str) -> Callable[[bytes, str], tuple[np.ndarray, str]]:
+        """``decode(raw, source) -> (image, frame id)`` for image messages of ``msgtype``:
+        from the bytes when its definition is the standard one, else deserialised first."""
+        decoders = self._cache.setdefault("decoders", {})
+        if msgtype not in decoders:
+            fast = image_decoder(self._reader.typestore, msgtype, ros1=self._ros1)
+
+            def slow(raw: bytes, source: str) -> tuple[np.ndarray, str]:
+                msg = self._deserialize(raw, msgtype)
+                return decode_image(msg, msgtype, source=source), msg.header.frame_id
+
+            decoders[msgtype] = slow if fast is None else fast
+        return decoders[msgtype]
+
+    def _stereo_pair(self, left: tuple[Connection, bytes, int],
+                     right: tuple[Connection, bytes, int]) -> StereoPair:  # fmt: skip
+        images, frame = [], ""
+        for conn, raw, stamp in (left, right):
+            source = f"{conn.topic} at {stamp} ns in {self._where}"
+            image, frame_id = self._decoder(conn.msgtype)(raw, source)
+            images.append(image)
+            frame = frame or str(frame_id).lstrip("/")
+        return StereoPair(left[2], images[0], images[1], frame, right[2])
+
+    def _stream_pairs(
+        self,
+        topics: tuple[str, str],
+        progress: Callable[[int, int], object] | None,
+        select: Callable[[int], bool] | None,
+    ) -> Iterator[StereoPair]:
+        """The single pass: pair on the fly (a :class:`_PairWindow`), decode each pair."""
+        conns = [self._connections(t) for t in topics]
+        left_ids = {id(c) for c in conns[0]}
+        remaining = [sum(c.msgcount for c in cs) for cs in conns]
+        bound = min(remaining)
+        window = _PairWindow(self.config.stereo_tolerance_ns)
+        ros1, where = self._ros1, self._where
+        decoders = {id(c): self._decoder(c.msgtype) for c in conns[0] + conns[1]}
+        done = skipped = total = 0
+        pairs: list[tuple[int, int, int, int]] = []  # (left, right stamps, bag times)
+        stream = self._reader.messages(connections=conns[0] + conns[1])
+        try:
+            while True:
+                try:  # not a `with`: this runs per message
+                    item = next(stream, None)
+                    if item is None:
+                        decided = window.flush()
+                    else:
+                        conn, t, raw = item
+                        side = 0 if id(conn) in left_ids else 1
+                        if ros1:  # header_stamp, inlined
+                            sec, nsec = _ROS1_STAMP.unpack_from(raw, 4)
+                        else:
+                            sec, nsec = _CDR_STAMP[raw[1] == 1].unpack_from(raw, 4)
+                        stamp = sec * 1_000_000_000 + nsec
+                        decided = window.add(side, stamp, (conn, raw, t))
+                        remaining[side] -= 1
+                        if remaining[side] == 0:  # that topic is over: decide what waits
+                            decided += window.end(side)
+                except EdgepartsError:
+                    raise
+                except _ROSBAGS_ERRORS as err:
+                    raise self._file_error(err) from err
+                for ls, (lc, lraw, lt), rs, (rc, rraw, rt) in decided:
+                    pairs.append((ls, rs, lt, rt))
+                    if select is not None and not select(ls):
+                        skipped += 1
+                        continue
+                    left_image, frame = decoders[id(lc)](lraw, f"{lc.topic} at {ls} ns in {where}")
+                    right_image, _ = decoders[id(rc)](rraw, f"{rc.topic} at {rs} ns in {where}")
+                    yield StereoPair(ls, left_image, right_image, str(frame).lstrip("/"), rs)
+                    done += 1
+                    if progress is not None:
+                        total = max(done, bound - skipped)
+                        progress(done, total)
+                if item is None:
+                    break
+        finally:
+            stream.close()
+        if progress is not None and done and total != done:
+            progress(done, done)
+        if window.exact and "pairing" not in self._cache:
+            arr = np.asarray(pairs, dtype=np.int64).reshape(-1, 4)
+            self._cache["pairing"] = _Pairing(
+                arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], window.unpaired[0],
+                window.unpaired[1],
+            )  # fmt: skip
 
     def _decode_pairs(
         self, index: np.ndarray, progress: Callable[[int, int], object] | None
@@ -368,41 +505,30 @@ class Recording:
         if total == 0:
             return
         p = self._pairing()
-        left, right = self._side("left"), self._side("right")
-        want_left = {int(p.left[k]): n for n, k in enumerate(index)}
-        want_right = {int(p.right[k]): n for n, k in enumerate(index)}
+        topics = self._image_topics()
+        want = (
+            {int(p.left[k]): n for n, k in enumerate(index)},
+            {int(p.right[k]): n for n, k in enumerate(index)},
+        )
         start = int(min(p.left_bag[index].min(), p.right_bag[index].min()))
         stop = int(max(p.left_bag[index].max(), p.right_bag[index].max())) + 1
-        conns = self._connections(left.topic) + self._connections(right.topic)
-        got: dict[int, dict[str, Any]] = {}
-        ready: dict[int, StereoPair] = {}
+        conns = self._connections(topics[0]) + self._connections(topics[1])
+        left_ids = {id(c) for c in self._connections(topics[0])}
+        got: dict[int, list[Any]] = {}  # pair number -> [left, right] (conn, raw, stamp)
         nxt = 0
         for conn, _, raw in self._messages(conns, start, stop):
-            is_left = conn.topic == left.topic
+            side = 0 if id(conn) in left_ids else 1
             with self._reading():
                 stamp = header_stamp(raw, self._ros1)
-            n = (want_left if is_left else want_right).get(stamp)
-            if n is None:
+            n = want[side].get(stamp)
+            if n is None or n < nxt:
                 continue
-            slot = got.setdefault(n, {})
-            side = "left" if is_left else "right"
-            if side in slot:
-                continue  # a duplicate stamp: the first one counts
-            msg = self._deserialize(raw, conn.msgtype)
-            source = f"{conn.topic} at {stamp} ns in {self._where}"
-            slot[side] = (decode_image(msg, conn.msgtype, source=source), msg.header.frame_id)
-            slot[f"{side}_stamp"] = stamp
-            if "left" in slot and "right" in slot:
-                ready[n] = StereoPair(
-                    slot["left_stamp"],
-                    slot["left"][0],
-                    slot["right"][0],
-                    str(slot["left"][1]).lstrip("/"),
-                    slot["right_stamp"],
-                )
-                del got[n]
-            while nxt in ready:
-                yield ready.pop(nxt)
+            slot = got.setdefault(n, [None, None])
+            if slot[side] is None:  # a repeated stamp: the first one counts
+                slot[side] = (conn, raw, stamp)
+            while nxt in got and None not in got[nxt]:
+                (lc, lraw, ls), (rc, rraw, rs) = got.pop(nxt)
+                yield self._stereo_pair((lc, lraw, ls), (rc, rraw, rs))
                 nxt += 1
                 if progress is not None:
                     progress(nxt, total)

@@ -17,6 +17,8 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from scipy.spatial.transform import Rotation
 
+from edgeparts._bags_pairing import _MAX_PENDING, _PairWindow
+from edgeparts._bags_values import pair_by_stamp
 from edgeparts.bags import (
     GRASP_OUTCOME_MSG_ROS1,
     GRASP_OUTCOME_TYPE,
@@ -668,3 +670,221 @@ def test_docs_example_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     exec(compile(block, str(doc), "exec"), {})
     assert capsys.readouterr().out.strip() == "3 1300000000 gripper"
+
+
+# ----------------------------------------------------------------------------- single pass
+
+
+def _write_frames(path: Path, storage: str, frames: list[tuple[str, int, int, np.ndarray]]) -> Path:
+    """Image messages (side, header stamp, bag time, mono8 image) written with rosbags
+    directly, so that bag time (arrival order) and header stamps differ. Returns the path
+    to open."""
+    ros1 = storage == "ros1"
+    store = make_typestore("ros1" if ros1 else "ros2")
+    T = store.types
+    if ros1:
+        target, writer = path, Writer1(path)
+    else:
+        target = path.with_suffix("")
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer2(target, version=9, storage_plugin=plugin)
+    with writer:
+        conns = {
+            side: writer.add_connection(
+                f"/stereo/{side}/image_raw", "sensor_msgs/msg/Image", typestore=store
+            )
+            for side in ("left", "right")
+        }
+        for side, stamp, bag_ns, img in sorted(frames, key=lambda f: f[2]):
+            time = T["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9)
+            extra = {"seq": 0} if ros1 else {}
+            header = T["std_msgs/msg/Header"](stamp=time, frame_id=f"cam_{side}", **extra)
+            msg = T["sensor_msgs/msg/Image"](
+                header=header, height=img.shape[0], width=img.shape[1], encoding="mono8",
+                is_bigendian=0, step=img.shape[1], data=img.ravel(),
+            )  # fmt: skip
+            data = store.serialize_ros1 if ros1 else store.serialize_cdr
+            writer.write(conns[side], bag_ns, data(msg, "sensor_msgs/msg/Image"))
+    return target
+
+
+def _awkward_frames(rng: np.random.Generator) -> list[tuple[str, int, int, np.ndarray]]:
+    """30 frames a side at 10 Hz: right stamps offset by -4..4 ms, frames missing on both
+    sides, a repeated right stamp, a left with two rights within tolerance, an offset
+    beyond it; the right topic arrives ~3 frames late (bag time = stamp + latency)."""
+    frames = []
+    for k in range(30):
+        stamp = 10**9 + k * 100 * MS
+        img = rng.integers(0, 256, (4, 5), dtype=np.uint8)
+        if k not in (4, 17):
+            frames.append(("left", stamp, stamp + 5 * MS, img))
+        offsets = {9: [-3 * MS, 2 * MS], 12: [8 * MS], 21: [1 * MS, 1 * MS]}.get(
+            k, [int(rng.integers(-4, 5)) * MS]
+        )
+        if k in (6, 25):
+            offsets = []
+        for off in offsets:
+            img_r = rng.integers(0, 256, (4, 5), dtype=np.uint8)
+            frames.append(("right", stamp + off, stamp + off + 320 * MS, img_r))
+    return frames
+
+
+@pytest.mark.parametrize("storage", list(SUFFIXES))
+def test_single_pass_pairs_equal_the_pairing_pass(tmp_path, storage):
+    frames = _awkward_frames(np.random.default_rng(11))
+    target = _write_frames(tmp_path / f"a{SUFFIXES[storage]}", storage, frames)
+    images = {}
+    for side, stamp, _, img in frames:
+        images.setdefault((side, stamp), img)  # a repeated stamp: the first one counts
+    with open_recording(target) as two_pass:
+        stamps = two_pass.pair_stamps()
+        counts = two_pass.unpaired_counts
+        expected = [(p.stamp_ns, p.right_stamp_ns) for p in two_pass.stereo_pairs(stamps)]
+    assert 20 < len(expected) < 30
+    assert counts[0] >= 2
+    assert counts[1] >= 3
+    calls = []
+    with open_recording(target) as rec:
+        pairs = list(rec.stereo_pairs(progress=lambda done, total: calls.append((done, total))))
+        assert [(p.stamp_ns, p.right_stamp_ns) for p in pairs] == expected
+        for p in pairs:
+            np.testing.assert_array_equal(p.left, images["left", p.stamp_ns])
+            np.testing.assert_array_equal(p.right, images["right", p.right_stamp_ns])
+            assert (p.frame_id, p.left.flags.writeable) == ("cam_left", False)
+        # The pass leaves the pairing behind: the same as a pairing pass, without one.
+        assert "pairing" in rec._cache
+        np.testing.assert_array_equal(rec.pair_stamps(), stamps)
+        assert rec.unpaired_counts == counts
+    assert [c[0] for c in calls[: len(pairs)]] == list(range(1, len(pairs) + 1))
+    assert all(done <= total for done, total in calls)
+    assert calls[-1] == (len(pairs), len(pairs))  # the total, known at the end
+
+
+def test_single_pass_select_and_the_sample_recording(tmp_path):
+    path = tmp_path / "s.mcap"
+    truth = _write_sample(path, n_frames=8, right_offset_ns=2 * MS)
+    wanted = set(truth["stamps"][[1, 4, 6]].tolist())
+    calls = []
+    with open_recording(path) as rec:
+        pairs = list(
+            rec.stereo_pairs(
+                select=lambda s: s in wanted, progress=lambda d, t: calls.append((d, t))
+            )
+        )
+        assert [p.stamp_ns for p in pairs] == sorted(wanted)
+        np.testing.assert_array_equal(pairs[1].left, truth["images"][4][0])
+        np.testing.assert_array_equal(pairs[1].right, truth["images"][4][1])
+        np.testing.assert_array_equal(rec.pair_stamps(), truth["stamps"])
+        # With stamps (the pairing known), select filters them further.
+        again = list(rec.stereo_pairs(truth["stamps"][:3], select=lambda s: s in wanted))
+        assert [p.stamp_ns for p in again] == [int(truth["stamps"][1])]
+    assert calls[-1] == (3, 3)
+
+
+def test_pair_stamps_reads_both_image_topics_in_one_pass(tmp_path, monkeypatch):
+    path = tmp_path / "one.bag"
+    truth = _write_sample(path, n_frames=5)
+    passes = []
+    with open_recording(path) as rec:
+        original = rec._messages
+
+        def counting(conns, *args):
+            passes.append(sorted(c.topic for c in conns))
+            return original(conns, *args)
+
+        monkeypatch.setattr(rec, "_messages", counting)
+        np.testing.assert_array_equal(rec.pair_stamps(), truth["stamps"])
+        assert rec.unpaired_counts == (0, 0)
+        list(rec.stereo_pairs(truth["stamps"][:2]))
+    images = ["/stereo/left/image_raw", "/stereo/right/image_raw"]
+    assert passes == [images, images]  # one pairing pass, one decode pass
+
+
+def _run_window(events, tol):
+    window = _PairWindow(tol)
+    got = []
+    for stamp, side in events:
+        got += [(left, right) for left, _, right, _ in window.add(side, stamp, (side, stamp))]
+    got += [(left, right) for left, _, right, _ in window.flush()]
+    return window, got
+
+
+def test_pair_window_equals_pair_by_stamp_on_ordered_streams():
+    """Random stamps (jitter, gaps, repeats, ties), each side in stamp order, the right side
+    arriving with a random lag: the online pairing is pair_by_stamp's, frame for frame."""
+    rng = np.random.default_rng(12)
+    for _ in range(600):
+        tol = int(rng.choice([3, 5, 20]))
+        n = int(rng.integers(0, 30))
+        base = np.cumsum(rng.integers(1, 40, n))
+        left = base + rng.integers(-8, 9, n)
+        right = base + rng.integers(-8, 9, n)
+        left, right = left[rng.random(n) > 0.15], right[rng.random(n) > 0.15]
+        if left.size and rng.random() < 0.3:
+            left = np.append(left, rng.choice(left))
+        left, right = np.sort(left), np.sort(right)
+        lag = int(rng.integers(-60, 60))
+        events = [(int(s), 0) for s in left] + [(int(s), 1) for s in right]
+        events.sort(key=lambda e: (e[0] + lag * e[1], rng.random()))
+        window, got = _run_window(events, tol)
+        ul, ur = np.unique(left), np.unique(right)
+        i, j = pair_by_stamp(ul, ur, tol)
+        assert got == list(zip(ul[i].tolist(), ur[j].tolist(), strict=True))
+        assert tuple(window.unpaired) == (left.size - i.size, right.size - j.size)
+        assert window.exact
+
+
+def test_pair_window_on_disordered_and_stalled_streams():
+    rng = np.random.default_rng(13)
+    for _ in range(400):
+        tol = int(rng.choice([3, 5, 20]))
+        n = int(rng.integers(0, 40))
+        events = [(int(s), int(rng.integers(0, 2))) for s in rng.integers(0, 400, n)]
+        events.sort(key=lambda e: e[0] + rng.normal(0, 30))
+        window, got = _run_window(events, tol)
+        # Every frame paired once or counted unpaired; pairs within tol, in stamp order.
+        assert 2 * len(got) + sum(window.unpaired) == n
+        assert all(abs(a - b) <= tol for a, b in got)
+        assert [a for a, _ in got] == sorted({a for a, _ in got})
+        assert window.pending == ({}, {})
+    # A right topic that stops: the lefts are not all held, they are decided as unpaired.
+    window = _PairWindow(5)
+    held = []
+    for k in range(200):
+        window.add(0, 10 + 100 * k, None)
+        held.append(len(window.pending[0]))
+    assert max(held) <= _MAX_PENDING
+    window.flush()
+    assert window.unpaired == [200, 0]
+    assert not window.exact
+    # A right topic known to be over (its message count reached): nothing waits for it.
+    window = _PairWindow(5)
+    got, held = [], []
+    for k in range(10):
+        got += window.add(1, 11 + 100 * k, None)
+    got += window.end(1)
+    for k in range(100):
+        got += window.add(0, 10 + 100 * k, None)
+        held.append(len(window.pending[0]))
+    got += window.flush()
+    assert [(a, c) for a, _, c, _ in got] == [(10 + 100 * k, 11 + 100 * k) for k in range(10)]
+    assert max(held[20:]) <= 1
+    assert window.unpaired == [90, 0]
+    assert window.exact
+
+
+def test_single_pass_recovers_two_frames_swapped_on_one_topic(tmp_path):
+    rng = np.random.default_rng(14)
+    frames = []
+    for k in range(12):
+        stamp = 10**9 + k * 100 * MS
+        bag = {5: stamp + 150 * MS, 6: stamp - 50 * MS}.get(k, stamp)  # left 6 before 5
+        frames.append(("left", stamp, bag, rng.integers(0, 256, (4, 5), dtype=np.uint8)))
+        frames.append(("right", stamp + MS, stamp + MS, rng.integers(0, 256, (4, 5), np.uint8)))
+    target = _write_frames(tmp_path / "swap.mcap", "mcap", frames)
+    with open_recording(target) as rec:
+        pairs = [(p.stamp_ns, p.right_stamp_ns) for p in rec.stereo_pairs()]
+        assert "pairing" not in rec._cache  # out of order: not trusted as the pairing
+        stamps, rights = rec.pair_stamps().tolist(), rec._pairing().right.tolist()
+        assert pairs == list(zip(stamps, rights, strict=True))
+    assert len(pairs) == 12

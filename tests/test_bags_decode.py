@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import sys
+import tracemalloc
 from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pytest
+from rosbags.typesys import get_types_from_msg
 
+from edgeparts._bags_decode import image_decoder
 from edgeparts.bags import IMAGE_ENCODINGS, camera_info_from_msg, decode_image, make_typestore
 from edgeparts.camera import CameraInfo
 from edgeparts.errors import FileFormatError, InputError
@@ -170,3 +174,129 @@ def test_camera_info_from_typestore_messages(ros1):
     msg.width = 0
     with pytest.raises(FileFormatError, match="/left/camera_info"):
         camera_info_from_msg(msg, source="/left/camera_info")
+
+
+# ----------------------------------------------------------------------------- copies, views
+
+
+def _reference_raw(rows: np.ndarray, encoding: str, width: int, bigendian: bool) -> np.ndarray:
+    """The obvious decoding: drop the padding, read the dtype, reorder the channels."""
+    dtype, channels, order = {
+        "mono8": ("u1", 1, None), "mono16": ("u2", 1, None), "bgr8": ("u1", 3, None),
+        "rgb8": ("u1", 3, [2, 1, 0]), "rgba8": ("u1", 4, [2, 1, 0]), "bgra8": ("u1", 4, [0, 1, 2]),
+    }[encoding]  # fmt: skip
+    dt = np.dtype(dtype).newbyteorder(">" if bigendian else "<")
+    h = rows.shape[0]
+    img = np.frombuffer(rows[:, : width * channels * dt.itemsize].tobytes(), dt)
+    img = img.astype(dt.newbyteorder("=")).reshape(h, width, channels)
+    if order is not None:
+        img = img[:, :, order]
+    return img[:, :, 0] if channels == 1 else img[:, :, :3]
+
+
+CASES = [  # (encoding, channels, bytes per channel, padding bytes, big-endian)
+    ("mono8", 1, 1, 0, False), ("mono8", 1, 1, 3, False), ("mono16", 1, 2, 0, False),
+    ("mono16", 1, 2, 0, True), ("mono16", 1, 2, 6, True), ("bgr8", 3, 1, 0, False),
+    ("bgr8", 3, 1, 5, False), ("rgb8", 3, 1, 0, False), ("rgb8", 3, 1, 2, False),
+    ("rgba8", 4, 1, 0, False), ("bgra8", 4, 1, 4, False),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("encoding", "channels", "itemsize", "pad", "big"), CASES)
+def test_raw_decoding_matches_the_reference_with_at_most_one_copy(
+    encoding, channels, itemsize, pad, big
+):
+    rng = np.random.default_rng(7)
+    h, w = 5, 7
+    rows = rng.integers(0, 256, (h, w * channels * itemsize + pad), dtype=np.uint8)
+    msg = _image_msg(rows, encoding, w, bigendian=big)
+    out = decode_image(msg, IMAGE)
+    want = _reference_raw(rows, encoding, w, big)
+    np.testing.assert_array_equal(out, want)
+    assert out.dtype == want.dtype
+    assert out.dtype.isnative
+    assert out.flags.c_contiguous
+    assert not out.flags.writeable
+    native = itemsize == 1 or big == (sys.byteorder == "big")
+    view = pad == 0 and native and encoding in ("mono8", "mono16", "bgr8")
+    assert np.shares_memory(out, msg.data) == view
+    # At most one copy: decoding a large image allocates about one output's worth.
+    big_rows = np.tile(rows, (60, 40))
+    big_msg = _image_msg(big_rows, encoding, w * 40, bigendian=big)
+    tracemalloc.start()
+    try:
+        big_out = decode_image(big_msg, IMAGE)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    np.testing.assert_array_equal(big_out, _reference_raw(big_rows, encoding, w * 40, big))
+    assert peak < (0.1 if view else 1.1) * big_out.nbytes + 4096
+
+
+def _store_and_serialize(ros1: bool, little: bool = True):
+    store = make_typestore("ros1" if ros1 else "ros2")
+
+    def serialize(msg, typename):
+        if ros1:
+            return bytes(store.serialize_ros1(msg, typename))
+        return bytes(store.serialize_cdr(msg, typename, little_endian=little))
+
+    return store, serialize
+
+
+def _typed_image(store, frame_id: str, *, compressed: str = "", **fields):
+    T = store.types
+    extra = {"seq": 3} if "seq" in dict(store.fielddefs["std_msgs/msg/Header"][1]) else {}
+    header = T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=12, nanosec=345), frame_id=frame_id, **extra
+    )
+    if compressed:
+        return T[COMPRESSED](header=header, format=compressed, data=fields["data"])
+    return T[IMAGE](header=header, **fields)
+
+
+@pytest.mark.parametrize(("ros1", "little"), [(True, True), (False, True), (False, False)])
+@pytest.mark.parametrize("frame_id", ["", "c", "cam", "cam_left_optical"])
+def test_fast_decoder_equals_rosbags_deserialisation(ros1, little, frame_id):
+    """The direct parser against rosbags' deserialiser, for string lengths that move the CDR
+    alignment, both CDR byte orders, raw encodings with padding and compressed images."""
+    rng = np.random.default_rng(8)
+    store, serialize = _store_and_serialize(ros1, little)
+    messages = []
+    for encoding, channels, itemsize, pad, big in CASES:
+        w = 6
+        step = w * channels * itemsize + pad
+        data = rng.integers(0, 256, 4 * step, dtype=np.uint8)
+        fields = {"height": 4, "width": w, "encoding": encoding, "is_bigendian": int(big),
+                  "step": step, "data": data}  # fmt: skip
+        messages.append((IMAGE, _typed_image(store, frame_id, **fields)))
+    img = rng.integers(0, 256, (6, 9, 3), dtype=np.uint8)
+    for ext, fmt in ((".png", "bgr8; png compressed bgr8"), (".jpg", "jpeg")):
+        buf = cv2.imencode(ext, img)[1].ravel()
+        messages.append((COMPRESSED, _typed_image(store, frame_id, compressed=fmt, data=buf)))
+    for typename, msg in messages:
+        decoder = image_decoder(store, typename, ros1=ros1)
+        assert decoder is not None
+        raw = serialize(msg, typename)
+        out, frame = decoder(raw, "/cam")
+        deserialised = store.deserialize_ros1(raw, typename) if ros1 else (
+            store.deserialize_cdr(raw, typename))  # fmt: skip
+        np.testing.assert_array_equal(out, decode_image(deserialised, typename))
+        assert frame == frame_id
+        assert not out.flags.writeable
+        with pytest.raises(FileFormatError, match=f"Cannot parse the {typename} message.*/cam"):
+            decoder(raw[:-5], "/cam")
+
+
+def test_fast_decoder_declines_a_non_standard_definition():
+    store = make_typestore("ros2")
+    assert image_decoder(store, "sensor_msgs/msg/CameraInfo", ros1=False) is None
+    custom = get_types_from_msg(
+        "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n"
+        "uint8 is_bigendian\nuint32 step\nuint8[] data\nfloat64 exposure",
+        IMAGE,
+    )
+    fields = dict(store.fielddefs)
+    fields.update(custom)
+    assert image_decoder(SimpleNamespace(fielddefs=fields), IMAGE, ros1=False) is None
+    assert image_decoder(store, IMAGE, ros1=True) is None  # a ROS 2 header is not ROS 1's
