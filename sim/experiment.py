@@ -10,7 +10,7 @@ Everything lands in one output folder, with checkpoints, so an interrupted run r
 
 - ``models/NAME.npz`` training models, ``dictionaries/NAME.npz`` parts learned without NAME;
 - ``table1.md/.csv`` (K = 1), ``table1_k{K}.md/.csv``, ``table2.md/.csv``,
-  ``table3.md/.csv``, ``table3.png`` (with a reference column: grasps drawn from each
+  ``table3.md/.csv``, ``table3.png/.svg`` (with a reference column: grasps drawn from each
   object's own g_o, what a perfect transfer could reach);
 - ``parts.md/.csv``: the parts each fold chose and how the grasps of each fared;
 - ``experiment.json``: every parameter, seed, chosen part and count;
@@ -44,7 +44,7 @@ from edgeparts.sim.simulate import (
     planner_points,
     simulate_grasps,
 )
-from edgeparts.sim.stats import RateRow, rate_bar_chart, write_table
+from edgeparts.sim.stats import RateRow, write_table
 
 __all__ = ["PAPER_TABLES", "ExperimentConfig", "dynamic_check", "run_paper_sim"]
 
@@ -322,15 +322,18 @@ def _write_table3(
         )
     write_text_atomic(out / "table3.md", "\n".join(lines) + "\n")
     write_text_atomic(out / "table3.csv", "\n".join(csv) + "\n")
-    bars = []
-    for name in planner:
-        for label, row in (
-            ("planner", planner[name]),
-            ("transfer", transferred[name]),
-            ("own g_o", own[name]),
-        ):
-            bars.append(RateRow.from_counts(f"{name}\n{label}", row.successes, row.total))
-    rate_bar_chart(bars, out / "table3.png", "Table III: planner vs grasp transfer", "success rate")
+    from edgeparts.viz import plot_table3
+
+    bars = [
+        {
+            "object": name,
+            "planner": (planner[name].successes, planner[name].total),
+            "transfer": (transferred[name].successes, transferred[name].total),
+            "own g_o": (own[name].successes, own[name].total),
+        }
+        for name in planner
+    ]
+    plot_table3(bars, [out / "table3.png", out / "table3.svg"])
     return rows
 
 

@@ -10,13 +10,11 @@ renamed over it).
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import math
 import numbers
 import os
-import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +32,6 @@ __all__ = [
     "binomial_interval",
     "csv_table",
     "markdown_table",
-    "rate_bar_chart",
     "write_table",
 ]
 
@@ -292,68 +289,3 @@ def write_table(
     md_text = markdown_table(rows, title)
     csv_text = csv_table(rows)
     return write_text_atomic(md_path, md_text), write_text_atomic(csv_path, csv_text)
-
-
-def rate_bar_chart(
-    rows: Sequence[RateRow],
-    png_path: str | os.PathLike[str],
-    title: str,
-    ylabel: str,
-    *,
-    percent: bool = True,
-) -> Path:
-    """Draw the rates as bars with their confidence intervals as error bars, to a PNG.
-
-    Parameters
-    ----------
-    rows : sequence of RateRow
-        One bar per row, in order, labelled with ``row.label``.
-    png_path : path
-        Output PNG; written to a temporary file in the same folder, then renamed over it.
-    title, ylabel : str
-        Chart title and y-axis label (say "%" in it when ``percent``).
-    percent : bool
-        Plot rates in percent (axis 0-100) rather than as fractions (axis 0-1).
-
-    Returns
-    -------
-    Path
-        ``png_path``.
-    """
-    checked = _check_rows(rows)
-    # Figure without pyplot: no global state, no GUI backend; the Agg canvas renders it.
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    scale = 100.0 if percent else 1.0
-    rates = [scale * row.rate for row in checked]
-    yerr = [
-        [scale * (row.rate - row.low) for row in checked],
-        [scale * (row.high - row.rate) for row in checked],
-    ]
-    fig = Figure(figsize=(max(4.0, 0.8 * len(checked) + 2.0), 4.0), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    x = list(range(len(checked)))
-    ax.bar(x, rates, yerr=yerr, capsize=4, color="#4c72b0", ecolor="black")
-    ax.set_xticks(x, [row.label for row in checked], rotation=30 if len(checked) > 6 else 0)
-    ax.set_ylim(0.0, scale)
-    ax.set_ylabel(ylabel)
-    ax.set_title(f"{title}\n({_interval_caption(checked)})", fontsize=10)
-    ax.grid(axis="y", alpha=0.3)
-
-    target = Path(os.fspath(png_path))
-    temporary = target.with_name(f".{target.name}.{uuid.uuid4().hex[:12]}.tmp")
-    try:
-        fig.savefig(temporary, format="png", dpi=120)
-        os.replace(temporary, target)
-    except OSError as err:
-        with contextlib.suppress(OSError):
-            temporary.unlink()
-        msg = f"Cannot write {target}: {err.strerror or err}."
-        raise InputError(msg) from err
-    except BaseException:
-        with contextlib.suppress(OSError):
-            temporary.unlink()
-        raise
-    return target

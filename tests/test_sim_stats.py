@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import csv
-import io
 import math
 
-import matplotlib.image
 import numpy as np
 import pytest
 from scipy.stats import binomtest
@@ -17,7 +15,6 @@ from edgeparts.sim.stats import (
     IntervalMethod,
     RateRow,
     binomial_interval,
-    rate_bar_chart,
     write_table,
 )
 
@@ -202,24 +199,3 @@ def test_write_table_errors(tmp_path):
 
 
 # --- chart -------------------------------------------------------------------------------
-
-
-def test_rate_bar_chart_writes_a_png(tmp_path):
-    path = rate_bar_chart(example_rows(), tmp_path / "rates.png", "Random grasps", "success (%)")
-    assert path == tmp_path / "rates.png"
-    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    image = matplotlib.image.imread(io.BytesIO(path.read_bytes()), format="png")
-    assert image.ndim == 3
-    assert image.shape[2] in (3, 4)
-    assert image.shape[0] > 100
-    assert image.shape[1] > 100
-    assert image[..., :3].std() > 0  # not a blank canvas
-    assert [p.name for p in tmp_path.iterdir()] == ["rates.png"]
-
-
-def test_rate_bar_chart_errors(tmp_path):
-    with pytest.raises(InputError, match="at least one row"):
-        rate_bar_chart([], tmp_path / "x.png", "t", "y")
-    with pytest.raises(InputError, match="Cannot write"):
-        rate_bar_chart(example_rows(), tmp_path / "missing" / "x.png", "t", "y")
-    assert list(tmp_path.iterdir()) == []
