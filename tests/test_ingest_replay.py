@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rrd_reading import _no_home_files as _no_home_files
+from rrd_reading import cells, read_rrd
 
 from edgeparts import geometry
 from edgeparts.bags import open_recording
@@ -25,13 +27,6 @@ from edgeparts.viz import STRIPS_PER_GRASP, SUCCESS_COLOURS, recording_id
 pytestmark = pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning")
 
 
-@pytest.fixture(autouse=True)
-def _no_home_files(tmp_path, monkeypatch):
-    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "XDG_STATE_HOME"):
-        monkeypatch.setenv(var, str(tmp_path / "xdg" / var.lower()))
-    monkeypatch.setenv("RERUN_ANALYTICS", "0")
-
-
 @pytest.fixture(scope="module")
 def explored(tmp_path_factory):
     folder = tmp_path_factory.mktemp("ingest_replay")
@@ -41,28 +36,6 @@ def explored(tmp_path_factory):
     result = ingest(bag, rng=np.random.default_rng(0))
     rrd = replay_ingest(folder / "mug.rrd", [bag], result)
     return {"bag": bag, "result": result, "rrd": rrd, "rows": read_rrd(rrd), "folder": folder}
-
-
-def read_rrd(path):
-    """(entity, ((timeline, time), ...), component, value) for every non-null cell."""
-    from rerun.chunk import RrdReader
-
-    rows = []
-    for chunk in RrdReader(path).stream().to_chunks():
-        batch = chunk.to_record_batch()
-        kinds = {f.name: (f.metadata or {}).get(b"rerun:kind") for f in batch.schema}
-        index = sorted(n for n, k in kinds.items() if k == b"index")
-        data = [n for n, k in kinds.items() if k == b"data"]
-        for row in batch.to_pylist():
-            times = tuple((name, row[name]) for name in index)
-            rows.extend((chunk.entity_path, times, n, row[n]) for n in data if row[n] is not None)
-    return rows
-
-
-def cells(rows, entity, component):
-    """The values of one component of one entity, in time order (``view`` then ``stamp``)."""
-    found = [(t, v) for e, t, c, v in rows if e == entity and c == component]
-    return [v for _, v in sorted(found, key=lambda tv: tv[0])]
 
 
 def timed(rows, entity, component):

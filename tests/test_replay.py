@@ -6,6 +6,8 @@ import argparse
 
 import numpy as np
 import pytest
+from rrd_reading import _no_home_files as _no_home_files
+from rrd_reading import cells, read_rrd
 
 from edgeparts import io, testbed
 from edgeparts.errors import InputError
@@ -14,13 +16,6 @@ from edgeparts.pipelines.cli import main
 from edgeparts.pipelines.commands import replay
 
 pytestmark = pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning")
-
-
-@pytest.fixture(autouse=True)
-def _no_home_files(tmp_path, monkeypatch):
-    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "XDG_STATE_HOME"):
-        monkeypatch.setenv(var, str(tmp_path / "xdg" / var.lower()))
-    monkeypatch.setenv("RERUN_ANALYTICS", "0")
 
 
 @pytest.fixture(scope="module")
@@ -35,26 +30,6 @@ def files(tmp_path_factory):
     )
     parts = io.save_dictionary(folder / "parts.npz", dictionary)
     return {"models": models, "dictionary": parts, "library": library, "folder": folder}
-
-
-def read_rrd(path):
-    from rerun.chunk import RrdReader
-
-    rows = []
-    for chunk in RrdReader(path).stream().to_chunks():
-        batch = chunk.to_record_batch()
-        kinds = {f.name: (f.metadata or {}).get(b"rerun:kind") for f in batch.schema}
-        index = sorted(n for n, k in kinds.items() if k == b"index")
-        data = [n for n, k in kinds.items() if k == b"data"]
-        for row in batch.to_pylist():
-            times = tuple((name, row[name]) for name in index)
-            rows.extend((chunk.entity_path, times, n, row[n]) for n in data if row[n] is not None)
-    return rows
-
-
-def cells(rows, entity, component):
-    found = [(t, v) for e, t, c, v in rows if e == entity and c == component]
-    return [v for _, v in sorted(found, key=lambda tv: tv[0])]
 
 
 def run_replay(argv):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rrd_reading import _no_home_files as _no_home_files
+from rrd_reading import cells, read_rrd
 
 from edgeparts import geometry, testbed, viz
 from edgeparts.density import PoseDensity
@@ -14,14 +16,6 @@ from edgeparts.pose import SearchChain, align
 pytestmark = pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning")
 
 
-@pytest.fixture(autouse=True)
-def _no_home_files(tmp_path, monkeypatch):
-    """Keep the rerun SDK's analytics and config out of $HOME."""
-    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "XDG_STATE_HOME"):
-        monkeypatch.setenv(var, str(tmp_path / "xdg" / var.lower()))
-    monkeypatch.setenv("RERUN_ANALYTICS", "0")
-
-
 @pytest.fixture(scope="module")
 def learned():
     library = testbed.handle_library(rng=np.random.default_rng(0), n_points=400, n_grasps=60)
@@ -29,30 +23,6 @@ def learned():
         library, n_parts=6, keep=2, n_samples=500, workers=1, progress=None
     )
     return library, dictionary, report
-
-
-def read_rrd(path):
-    """Every non-null data cell: (entity, ((timeline, t), ...), component, value)."""
-    from rerun.chunk import RrdReader
-
-    rows = []
-    for chunk in RrdReader(path).stream().to_chunks():
-        batch = chunk.to_record_batch()
-        kinds = {f.name: (f.metadata or {}).get(b"rerun:kind") for f in batch.schema}
-        index = sorted(n for n, k in kinds.items() if k == b"index")
-        data = [n for n, k in kinds.items() if k == b"data"]
-        for row in batch.to_pylist():
-            times = tuple((name, row[name]) for name in index)
-            for name in data:
-                if row[name] is not None:
-                    rows.append((chunk.entity_path, times, name, row[name]))
-    return rows
-
-
-def cells(rows, entity, component):
-    """The values of one component of one entity, in time order."""
-    found = [(t, v) for e, t, c, v in rows if e == entity and c == component]
-    return [v for _, v in sorted(found, key=lambda tv: tv[0])]
 
 
 def entities(rows):

@@ -1,0 +1,37 @@
+"""Helpers of the tests that read rerun recordings back (test_viz, test_replay,
+test_ingest_replay): not a test module."""
+
+from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture(autouse=True)
+def _no_home_files(tmp_path, monkeypatch):
+    """Keep the rerun SDK's analytics and config out of $HOME (import it into a test module
+    to make it autouse there)."""
+    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "XDG_STATE_HOME"):
+        monkeypatch.setenv(var, str(tmp_path / "xdg" / var.lower()))
+    monkeypatch.setenv("RERUN_ANALYTICS", "0")
+
+
+def read_rrd(path):
+    """(entity, ((timeline, time), ...), component, value) for every non-null data cell."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for chunk in RrdReader(path).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        kinds = {f.name: (f.metadata or {}).get(b"rerun:kind") for f in batch.schema}
+        index = sorted(n for n, k in kinds.items() if k == b"index")
+        data = [n for n, k in kinds.items() if k == b"data"]
+        for row in batch.to_pylist():
+            times = tuple((name, row[name]) for name in index)
+            rows.extend((chunk.entity_path, times, n, row[n]) for n in data if row[n] is not None)
+    return rows
+
+
+def cells(rows, entity, component):
+    """The values of one component of one entity, in time order."""
+    found = [(t, v) for e, t, c, v in rows if e == entity and c == component]
+    return [v for _, v in sorted(found, key=lambda tv: tv[0])]
