@@ -51,6 +51,8 @@ from edgeparts.pipelines._ingest_report import (
 from edgeparts.pipelines.refine import (
     GraspObservations,
     RefinedGrasps,
+    RefineSettings,
+    mount_from_markers,
     naive_grasps,
     refine_grasps,
 )
@@ -224,22 +226,14 @@ def _collect_trials(
 
 
 def _mount_from_markers(rows: list[_TrialData], settings: IngestSettings) -> np.ndarray:
-    """E from gripper observations: E_i = inv(cam2base_tf) @ gripper2base @ inv(gripper2cam)."""
-    estimates = [
-        geometry.invert_transforms(d.cam2base_close)
-        @ d.gripper2base
-        @ geometry.invert_transforms(d.gripper2cam)
-        for d in rows
-        if np.isfinite(d.gripper2cam).all() and np.isfinite(d.gripper2base).all()
-    ]
-    if not estimates:
-        return np.eye(4)
-    pose, _ = robust_mean_pose(
-        np.stack(estimates),
-        translation_tolerance=settings.tracker_translation_tolerance,
-        rotation_tolerance=settings.tracker_rotation_tolerance,
+    """E from the gripper observations alone (:func:`refine.mount_from_markers`)."""
+    sigma = (settings.refine or RefineSettings()).marker_sigma
+    return mount_from_markers(
+        np.stack([d.gripper2base for d in rows]),
+        np.stack([d.gripper2cam for d in rows]),
+        np.stack([d.cam2base_close for d in rows]),
+        sigma,
     )
-    return pose
 
 
 def _views(
@@ -350,12 +344,13 @@ def ingest(
     # The camera mount E and the survey pose of the object: from the graph over the tracked
     # trials and the survey when there is a tracker, else from the gripper markers alone.
     tracked = [d for d in rows if d.source == "tracker" and not d.reason]
-    mount, object2base = _mount_from_markers(rows, settings), None
+    first_pass = _graph(tracked, survey_obs, settings)[0] if survey_obs is not None else None
+    if first_pass is not None:
+        mount, object2base = first_pass.extrinsic, first_pass.survey_object2base
+    else:
+        mount, object2base = _mount_from_markers(rows, settings), None
     if survey_obs is not None:
-        first_pass, _ = _graph(tracked, survey_obs, settings)
-        if first_pass is not None:
-            mount, object2base = first_pass.extrinsic, first_pass.survey_object2base
-        else:  # no tracked trial: the survey's tracker poses through the markers' mount
+        if first_pass is None:  # no tracked trial: the survey's tracker poses through the mount
             object2base, _ = robust_mean_pose(
                 survey_obs[1] @ mount @ survey_obs[0],
                 translation_tolerance=settings.tracker_translation_tolerance,

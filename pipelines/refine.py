@@ -82,6 +82,7 @@ __all__ = [
     "RefinedGrasps",
     "RobustLoss",
     "grasp_errors",
+    "mount_from_markers",
     "naive_grasps",
     "nees",
     "refine_grasps",
@@ -480,6 +481,39 @@ def _noise(sigma: tuple[float, float], robust: RobustLoss | None, k: float):
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k), base)
 
 
+def mount_from_markers(
+    gripper2base: np.ndarray,
+    gripper2cam: np.ndarray,
+    cam2base_close: np.ndarray,
+    sigma: tuple[float, float] = (0.02, 0.003),
+) -> np.ndarray:
+    """A first estimate of the camera-mount correction E from gripper observations alone.
+
+    Each trial with a marker implies ``E_i = inv(cam2base_close) @ gripper2base @
+    inv(gripper2cam)``; the estimate is their medoid under ``sigma``-whitened distances (one
+    gross marker outlier does not move it).
+
+    Parameters
+    ----------
+    gripper2base, gripper2cam, cam2base_close : ndarray of shape (n, 4, 4), metres
+        Rows with a NaN in any of the three are skipped.
+    sigma : (float, float)
+        Rotation (rad) and translation (m) scales of the distance.
+
+    Returns
+    -------
+    ndarray of shape (4, 4)
+        E (true cam2base = cam2base_tf @ E); the identity when no row has a marker.
+    """
+    G, M, C = (np.reshape(a, (-1, 4, 4)) for a in (gripper2base, gripper2cam, cam2base_close))
+    ok = np.isfinite(G).all(axis=(1, 2)) & np.isfinite(M).all(axis=(1, 2))
+    ok &= np.isfinite(C).all(axis=(1, 2))
+    if not ok.any():
+        return np.eye(4)
+    implied = invert_transforms(C[ok]) @ G[ok] @ invert_transforms(M[ok])
+    return _medoid(implied, sigma)
+
+
 def naive_grasps(obs: GraspObservations) -> np.ndarray:
     """The naive composition ``inv(cam2base_view @ object2cam) @ gripper2base``.
 
@@ -543,9 +577,8 @@ def refine_grasps(obs: GraspObservations, settings: RefineSettings | None = None
     m = obs.has_marker
     M, Cc = obs.gripper2cam, obs.cam2base_close  # not None wherever m is True
     E0 = np.eye(4)
-    if M is not None and Cc is not None and m.any():
-        implied = invert_transforms(Cc[m]) @ obs.gripper2base[m]
-        E0 = _medoid(implied @ invert_transforms(M[m]), s.marker_sigma)
+    if M is not None and Cc is not None:
+        E0 = mount_from_markers(obs.gripper2base, M, Cc, s.marker_sigma)
     initial.insert(key_e, _pose3(E0))
 
     kin = _noise(s.kinematic_sigma, None, 0)

@@ -20,6 +20,7 @@ from edgeparts.pipelines.refine import (
     RefineSettings,
     RobustLoss,
     grasp_errors,
+    mount_from_markers,
     naive_grasps,
     nees,
     refine_grasps,
@@ -88,6 +89,20 @@ def test_noise_free_refine_returns_truth_and_naive_is_exact_without_extrinsic_er
     assert not res.vision_outlier.any()
     assert not res.marker_outlier.any()
     assert res.final_error < 1e-9
+
+
+def test_mount_from_markers_is_exact_without_noise_and_ignores_missing_rows():
+    obs, truth = _noise_free(6, 4, extrinsic=(math.radians(1.0), 0.01))
+    E = mount_from_markers(obs.gripper2base, obs.gripper2cam, obs.cam2base_close)
+    np.testing.assert_allclose(E, truth["extrinsic"], atol=1e-9)
+    markers = np.array(obs.gripper2cam)
+    markers[:3] = np.nan
+    E = mount_from_markers(obs.gripper2base, markers, obs.cam2base_close)
+    np.testing.assert_allclose(E, truth["extrinsic"], atol=1e-9)
+    markers[:] = np.nan
+    np.testing.assert_array_equal(
+        mount_from_markers(obs.gripper2base, markers, obs.cam2base_close), np.eye(4)
+    )
 
 
 def test_noise_free_with_extrinsic_error_is_recovered_from_markers():
