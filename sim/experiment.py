@@ -79,6 +79,10 @@ class ExperimentConfig:
         Candidate parts per fold (the paper: 100).
     n_eval : int
         Grasps sampled from each transferred density and executed (paper: 15 000-24 000).
+    n_reference : int or None
+        Grasps drawn from each object's own g_o and executed for Table III's reference
+        column (what a perfect transfer could reach; not part of the paper's protocol).
+        Default ``min(n_eval, 1000)``: 1000 give a 95% interval of about +-3%.
     ks : tuple of int
         Dictionary sizes K to evaluate; 1 is Table I.
     c : float
@@ -107,6 +111,7 @@ class ExperimentConfig:
     n_grasps: int = 20_000
     n_parts: int = 100
     n_eval: int = 5_000
+    n_reference: int | None = None
     ks: tuple[int, ...] = (1, 3)
     c: float = 5.0
     n_points: int = 2000
@@ -126,7 +131,17 @@ class ExperimentConfig:
                 f"got {', '.join(self.objects) or 'none'}."
             )
             raise InputError(msg)
-        for name in ("n_grasps", "n_parts", "n_eval", "n_points", "bc_samples", "segments"):
+        if self.n_reference is None:
+            object.__setattr__(self, "n_reference", min(self.n_eval, 1000))
+        for name in (
+            "n_grasps",
+            "n_parts",
+            "n_eval",
+            "n_reference",
+            "n_points",
+            "bc_samples",
+            "segments",
+        ):
             geometry.check_count(getattr(self, name), name)
         if not self.ks or any(
             isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in self.ks
@@ -147,6 +162,7 @@ class ExperimentConfig:
             "n_grasps": self.n_grasps,
             "n_parts": self.n_parts,
             "n_eval": self.n_eval,
+            "n_reference": self.n_reference,
             "ks": list(self.ks),
             "c": self.c,
             "n_points": self.n_points,
@@ -452,7 +468,7 @@ def run_paper_sim(
     own_rows = {}
     for i, name in enumerate(config.objects):
         poses = _own_poses(
-            models[name], config.n_eval, _seed(config, 3, i), config.sample_bandwidth
+            models[name], int(config.n_reference or 0), _seed(config, 3, i), config.sample_bandwidth
         )
         batch = execute_poses(
             meshes[name],

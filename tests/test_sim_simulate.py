@@ -139,6 +139,14 @@ def test_experiment_config_is_validated():
         ExperimentConfig(n_eval=0)
     with pytest.raises(InputError, match="dictionary sizes"):
         ExperimentConfig(ks=(0,))
+    with pytest.raises(InputError, match="n_reference"):
+        ExperimentConfig(n_reference=0)
+
+
+def test_the_reference_column_defaults_to_at_most_1000_grasps():
+    assert ExperimentConfig().n_reference == 1000
+    assert ExperimentConfig(n_eval=300).n_reference == 300
+    assert ExperimentConfig(n_eval=300, n_reference=50).as_dict()["n_reference"] == 50
 
 
 def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
@@ -147,6 +155,7 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
         n_grasps=400,
         n_parts=3,
         n_eval=60,
+        n_reference=40,
         ks=(1, 2),
         bc_samples=300,
         n_points=400,
@@ -183,6 +192,7 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
         assert [int(r["successes"]) for r in mine] == fold["k2"]["successes_by_part"]
     assert "| held out | rank |" in (out / "parts.md").read_text()
     assert stored["config"]["n_grasps"] == 400
+    assert {n: r["total"] for n, r in stored["own"].items()} == dict.fromkeys(config.objects, 40)
     assert stored["quality"]["mu"] == 0.3
     assert len(stored["folds"]) == 3
     for fold in stored["folds"]:

@@ -57,6 +57,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--grasps", type=int, default=20_000, help="grasps per training object")
     e.add_argument("--parts", type=int, default=100, help="candidate parts per fold (100)")
     e.add_argument("--eval-grasps", type=int, default=5000, help="grasps per transfer (5000)")
+    e.add_argument(
+        "--reference-grasps",
+        type=int,
+        metavar="N",
+        help="grasps drawn from each object's own g_o for Table III's reference column "
+        "(default: --eval-grasps, at most 1000)",
+    )
     e.add_argument("--k", type=int, nargs="+", default=[1, 3], help="dictionary sizes (1 3)")
     e.add_argument("--mu", type=float, default=0.3, help="friction coefficient (0.3)")
     e.add_argument("--c", type=float, default=5.0, help="exponent of Eq. 7 (5)")
@@ -211,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
         n_grasps=args.grasps,
         n_parts=args.parts,
         n_eval=args.eval_grasps,
+        n_reference=args.reference_grasps,
         ks=tuple(sorted(set(args.k))),
         c=args.c,
         seed=args.seed,

@@ -1,0 +1,157 @@
+"""How well does generality predict transfer? Execute grasps from every candidate of a fold.
+
+The paper's experiment (Sec. V-A) executes grasps transferred by the one part of highest
+generality m(p, L). This diagnostic asks what the other 99 would have done: on a finished
+``edgeparts experiment paper-sim`` run, for one held-out object, it reads the fold's ranked
+candidates back from the run's checkpoint (nothing is re-ranked), builds a one-part
+dictionary of each, transfers grasps to the held-out object from its visual model (Eq. 12,
+with the run's c and sampling kernel), executes ``--grasps`` of them and scores them as the
+experiment does (the run's friction and threshold).
+
+It prints one row per candidate (by rank) and a summary: the planner's rate (Table II),
+the rate of the part the experiment chose, the best and median candidate rates and the
+Spearman correlation of generality with the executed rate. The best candidate's rate is
+the ceiling of the experiment's K = 1 transfer: no ranking of these parts can do better.
+
+The transferred grasps of candidate ``i`` are drawn with seed ``1000 + i``, so a row does
+not depend on which other candidates are run.
+
+Example::
+
+    .venv/bin/python benchmarks/part_oracle.py paper_sim --held-out goblet --grasps 200 \\
+        --workers 2 --csv goblet_oracle.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from edgeparts import geometry, io
+from edgeparts.models import ObjectLibrary, PartDictionary
+from edgeparts.parts import rank_parts, transfer
+from edgeparts.sim.objects import OBJECTS
+from edgeparts.sim.simulate import SimSettings, execute_poses
+
+COLUMNS = ("rank", "index", "source", "radius_mm", "n_grasps", "generality", "success", "rate")
+
+
+def _config(run: Path) -> dict:
+    path = run / "experiment.json"
+    if not path.is_file():
+        sys.exit(f"{run}: no experiment.json; give the folder of a finished paper-sim run.")
+    stored = json.loads(path.read_text(encoding="utf-8"))
+    if stored.get("schema") != "edgeparts.experiment.paper-sim":
+        sys.exit(f"{path}: not a paper-sim result (schema {stored.get('schema')!r}).")
+    return stored
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog="example: .venv/bin/python benchmarks/part_oracle.py paper_sim "
+        "--held-out goblet --grasps 200 --workers 2",
+    )
+    parser.add_argument("run", type=Path, help="folder of a finished experiment paper-sim")
+    parser.add_argument("--held-out", required=True, choices=sorted(OBJECTS), help="the fold")
+    parser.add_argument("--grasps", type=int, default=200, help="grasps per candidate (200)")
+    parser.add_argument("--workers", type=int, default=1, help="processes executing grasps (1)")
+    parser.add_argument("--csv", type=Path, help="also write the rows to this CSV file")
+    args = parser.parse_args(argv)
+    if args.grasps < 1:
+        parser.error(f"--grasps must be >= 1, got {args.grasps}")
+    stored = _config(args.run)
+    cfg = stored["config"]
+    name = args.held_out
+    if name not in cfg["objects"]:
+        parser.error(f"--held-out {name} is not one of the run's objects {cfg['objects']}")
+    models = {o: io.load_model(args.run / "models" / f"{o}.npz") for o in cfg["objects"]}
+    library = ObjectLibrary([models[o] for o in cfg["objects"] if o != name])
+    started = time.perf_counter()
+    _, report = rank_parts(
+        library,
+        n_parts=cfg["n_parts"],
+        keep=1,
+        c=cfg["c"],
+        seed=stored["seeds"][name]["parts"],
+        n_samples=cfg["bc_samples"],
+        checkpoint=args.run / "checkpoints" / f"parts-without-{name}",
+        progress=None,
+    )
+    if report.resumed < cfg["n_parts"]:
+        print(f"ranked {cfg['n_parts'] - report.resumed} candidates missing from the checkpoint")
+    mesh = OBJECTS[name](segments=cfg["segments"])
+    settings = SimSettings(**cfg["sim"])
+    bandwidth = tuple(cfg["sample_bandwidth"])
+    rows: list[dict[str, Any]] = []
+    for rank, rp in enumerate(report.ranked, start=1):
+        got = transfer(
+            PartDictionary([rp], c=cfg["c"]),
+            models[name].visual,
+            n_grasps=args.grasps,
+            rng=np.random.default_rng(1000 + rp.index),
+            sample_bandwidth=(float(bandwidth[0]), float(bandwidth[1])),
+        )
+        poses = geometry.transform_from_pq(got.positions, got.quaternions)
+        batch = execute_poses(mesh, poses, settings=settings, workers=args.workers, progress=None)
+        ok = int(batch.success.sum())
+        rows.append(
+            {
+                "rank": rank,
+                "index": rp.index,
+                "source": rp.part.source,
+                "radius_mm": round(1000 * rp.part.radius, 1),
+                "n_grasps": rp.part.n_grasps,
+                "generality": round(rp.generality, 4),
+                "success": ok,
+                "rate": round(ok / len(batch), 4),
+            }
+        )
+        r = rows[-1]
+        print(
+            f"{rank:3d} {r['source']:>10} r={r['radius_mm']:6.1f} mm  m={r['generality']:.3f}  "
+            f"{ok:4d} / {len(batch)} = {100 * r['rate']:5.1f} %",
+            flush=True,
+        )
+    if args.csv is not None:
+        tmp = args.csv.with_name(args.csv.name + ".tmp")
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            writer = csv.DictWriter(f, fieldnames=COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        tmp.replace(args.csv)
+    rates = np.array([r["rate"] for r in rows])
+    gen = np.array([r["generality"] for r in rows])
+    planner = stored["table2"][name]["rate"]
+    best = rows[int(np.argmax(rates))]
+    rho = float(spearmanr(gen, rates).statistic)
+    print()
+    print(
+        f"held out {name}: {len(rows)} candidates, {args.grasps} grasps each, "
+        f"{time.perf_counter() - started:.0f} s"
+    )
+    print(
+        "| planner | chosen part (rank 1) | best candidate | median candidate | "
+        "best / planner | Spearman(m, rate) |"
+    )
+    print("|---:|---:|---:|---:|---:|---:|")
+    print(
+        f"| {100 * planner:.1f} % | {100 * rows[0]['rate']:.1f} % "
+        f"({rows[0]['source']}, {rows[0]['radius_mm']:.0f} mm) | {100 * best['rate']:.1f} % "
+        f"(rank {best['rank']}, {best['source']}, {best['radius_mm']:.0f} mm) | "
+        f"{100 * float(np.median(rates)):.1f} % | {best['rate'] / planner:.2f}x | {rho:+.2f} |"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
