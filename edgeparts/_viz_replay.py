@@ -397,13 +397,16 @@ def log_experiment_fold(
     *,
     offset: Any = None,
     max_grasps: int = 500,
+    alignments: Any = None,
 ) -> None:
     """Log one fold of a leave-one-out experiment at ``fold`` = ``fold``.
 
     ``world/folds/NAME`` (a translation, ``offset``) holds ``visual`` (the held-out object),
-    ``executed`` (the executed transferred grasps, green if they succeeded, red if not) and
-    ``part`` (the best part, in its source's frame, beside the object); ``plots/success_rate``
-    is the fold's success rate on the ``fold`` timeline.
+    ``executed`` (the executed transferred grasps, green if they succeeded, red if not),
+    ``part`` (the best part, in its source's frame, beside the object) and, with
+    ``alignments``, ``aligned/mode_J`` (the part's visual model moved onto the object by
+    each mode of q, mode_0 the best, in orange); ``plots/success_rate`` is the fold's
+    success rate on the ``fold`` timeline.
 
     Parameters
     ----------
@@ -411,6 +414,10 @@ def log_experiment_fold(
         Gripper-to-object poses of the executed grasps.
     success : array_like of shape (n,), bool
     offset : array_like of shape (3,), metres, optional
+    alignments : array_like of shape (m, 4, 4), optional
+        Part-to-object poses of the part on the held-out object (the modes of q its grasps
+        were transferred around, :attr:`edgeparts.parts.TransferredGrasps.alignments`);
+        needs ``part``.
     """
     ok = np.asarray(success, dtype=bool).reshape(-1)
     base = f"world/folds/{entity_name(held_out.name)}"
@@ -440,7 +447,32 @@ def log_experiment_fold(
         shift[:3, 3] = [held_out.diameter + 0.05 - p.centre[0], -p.centre[1], -p.centre[2]]
         log_transform(stream, f"{base}/part", shift)
         log_part(stream, f"{base}/part", p)
+    if alignments is not None:
+        if part is None:
+            msg = "Expected the part with its alignments, got alignments without a part."
+            raise InputError(msg)
+        _log_aligned(stream, f"{base}/aligned", _part_of(part), alignments)
     if len(ok):
         set_step(stream, "fold", fold)
         log_scalar(stream, "plots/success_rate", float(ok.mean()))
         stream.reset_time()
+
+
+def _log_aligned(stream: Any, path: str, part: Part, alignments: Any) -> None:
+    """The part's visual model moved by each of ``alignments`` (m, 4, 4), at ``path/mode_J``."""
+    poses = np.asarray(alignments, dtype=np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or not np.isfinite(poses).all():
+        msg = f"Expected alignments as finite poses of shape (m, 4, 4), got {poses.shape}."
+        raise InputError(msg)
+    v = part.visual
+    for j, pose in enumerate(poses):
+        r, t = pose[:3, :3], pose[:3, 3]
+        log_oriented_points(
+            stream,
+            f"{path}/mode_{j}",
+            v.positions_ @ r.T + t,
+            v.directions_ @ r.T,
+            v.weights_,
+            axial=_axial(v),
+            colour=(255, 140, 0) if j == 0 else (255, 200, 120),
+        )

@@ -548,6 +548,10 @@ class TransferredGrasps:
         h_delta itself.
     part_weights : ndarray of shape (k,)
         Share of h_delta's mass contributed by each part.
+    alignments : tuple of k ndarrays of shape (m_k, 4, 4)
+        For each part, the modes of q_p found by the alignment search (part frame ->
+        novel object's frame, best first; :attr:`edgeparts.pose.AlignmentResult.poses`),
+        around which its alignments z were sampled.
     """
 
     positions: np.ndarray
@@ -556,6 +560,7 @@ class TransferredGrasps:
     part: np.ndarray
     density: PoseDensity
     part_weights: np.ndarray
+    alignments: tuple[np.ndarray, ...] = ()
 
 
 def transfer(
@@ -599,8 +604,10 @@ def transfer(
         msg = f"Expected the number of grasps to be an integer >= 1, got {n_grasps!r}."
         raise InputError(msg)
     positions, quats, weights, owner, log_mass = [], [], [], [], []
+    modes: list[np.ndarray] = []
     for k, rp in enumerate(dictionary.parts):
         res = align(rp.part.visual, visual, rng=rng, options=options)
+        modes.append(res.poses)
         poses, log_w = powered_pose_samples(
             res.scorer, res.poses, c=dictionary.c, n_samples=n_poses, rng=rng
         )
@@ -642,4 +649,5 @@ def transfer(
         part=part_of,
         density=density,
         part_weights=share,
+        alignments=tuple(modes),
     )

@@ -131,18 +131,11 @@ class ExperimentConfig:
                 f"got {', '.join(self.objects) or 'none'}."
             )
             raise InputError(msg)
+        for name in ("n_grasps", "n_parts", "n_eval", "n_points", "bc_samples", "segments"):
+            geometry.check_count(getattr(self, name), name)
         if self.n_reference is None:
             object.__setattr__(self, "n_reference", min(self.n_eval, 1000))
-        for name in (
-            "n_grasps",
-            "n_parts",
-            "n_eval",
-            "n_reference",
-            "n_points",
-            "bc_samples",
-            "segments",
-        ):
-            geometry.check_count(getattr(self, name), name)
+        geometry.check_count(self.n_reference, "n_reference")
         if not self.ks or any(
             isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in self.ks
         ):
@@ -453,6 +446,8 @@ def run_paper_sim(
                     int((batch.success & (got.part == j)).sum()) for j in range(k)
                 ],
                 "grasps_by_part": [int((got.part == j).sum()) for j in range(k)],
+                # Per part, the modes of q_p on the held-out object (part -> object frame).
+                "alignments": [np.round(m, 9).tolist() for m in got.alignments],
             }
             _say(log, f"{name}, K={k}: {fold[f'k{k}']['successes']} of {len(batch)} succeeded")
         folds.append(fold)
@@ -468,7 +463,7 @@ def run_paper_sim(
     own_rows = {}
     for i, name in enumerate(config.objects):
         poses = _own_poses(
-            models[name], int(config.n_reference or 0), _seed(config, 3, i), config.sample_bandwidth
+            models[name], int(config.n_reference or 1), _seed(config, 3, i), config.sample_bandwidth
         )
         batch = execute_poses(
             meshes[name],

@@ -19,6 +19,7 @@ from edgeparts.parts import (
     transfer,
     transferred_grasp_density,
 )
+from edgeparts.pose import align
 from edgeparts.synthetic import surface_grasps
 
 VISUAL = (0.003, 0.25)
@@ -177,6 +178,10 @@ def test_transfer_to_a_new_object_lands_on_its_handle(ranking):
     # measured 0.32-0.79 near the handle over seeds and top parts, against ~0.07 by chance.
     assert near.mean() > 0.3
     assert near.mean() > 4 * chance
+    # The alignments are the modes of q_p, as the search finds them from the same stream.
+    (modes,) = grasps.alignments
+    found = align(best.parts[0].part.visual, visual, rng=np.random.default_rng(13))
+    np.testing.assert_array_equal(modes, found.poses)
     # K = 3: every part contributes where it fits, weighted by its resemblance (Eq. 12).
     grasps = transfer(dictionary, visual, n_grasps=200, rng=np.random.default_rng(13))
     assert grasps.positions.shape == (200, 3)
@@ -186,6 +191,11 @@ def test_transfer_to_a_new_object_lands_on_its_handle(ranking):
     assert np.all(np.isfinite(grasps.log_density))
     assert grasps.part_weights.shape == (3,)
     assert grasps.part_weights.sum() == pytest.approx(1.0)
+    assert len(grasps.alignments) == 3
+    for modes in grasps.alignments:
+        assert modes.shape[1:] == (4, 4)
+        assert len(modes) >= 1
+        np.testing.assert_allclose(modes[:, 3], np.tile([0.0, 0.0, 0.0, 1.0], (len(modes), 1)))
     near = np.linalg.norm(grasps.positions - handle_point("cone"), axis=1) < 0.04
     assert near.mean() > 0.4  # measured 0.54-0.77 over seeds
 

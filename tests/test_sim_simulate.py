@@ -8,10 +8,13 @@ import warnings
 
 import numpy as np
 import pytest
+from rrd_reading import _no_home_files as _no_home_files
+from rrd_reading import cells, read_rrd
 
 from edgeparts import io
 from edgeparts.errors import InputError
 from edgeparts.pipelines.cli import main
+from edgeparts.pipelines.commands.experiment import record_paper_sim
 from edgeparts.sim import objects
 from edgeparts.sim.experiment import ExperimentConfig, dynamic_check, run_paper_sim
 from edgeparts.sim.grasping import GraspStatus
@@ -202,6 +205,18 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
     for name in config.objects:
         assert io.load_model(out / "models" / f"{name}.npz").n_grasps > 0
         assert io.load_dictionary(out / "dictionaries" / f"{name}.npz").k == 2
+    # Its recording: every fold's best part at the modes of its alignment (experiment.json).
+    rrd = record_paper_sim(config, out, tmp_path / "run.rrd")
+    rows = read_rrd(rrd)
+    for fold in stored["folds"]:
+        modes = np.array(fold["k1"]["alignments"][0])
+        assert modes.shape[1:] == (4, 4)
+        part = io.load_dictionary(out / "dictionaries" / f"{fold['held_out']}.npz")[0].part
+        base = f"/world/folds/{fold['held_out']}/aligned"
+        (points,) = cells(rows, f"{base}/mode_0", "Points3D:positions")
+        moved = part.visual.positions_ @ modes[0, :3, :3].T + modes[0, :3, 3]
+        np.testing.assert_allclose(np.array(points), moved, atol=1e-6)
+        assert f"{base}/mode_{len(modes) - 1}" in {e for e, _, _, _ in rows}
     # The dynamic oracle on the finished run: held counts within the replayed totals.
     dynamic = dynamic_check(config, out, n=6)
     assert set(dynamic) == set(config.objects)
@@ -228,5 +243,9 @@ def test_commands_reject_bad_input_with_one_line(tmp_path, capsys):
     assert "three distinct objects" in capsys.readouterr().err
     assert main(["experiment", "paper-sim", "-o", str(tmp_path / "y"), "--parts", "0"]) == 2
     assert "n_parts" in capsys.readouterr().err
+    argv = ["experiment", "paper-sim", "-o", str(tmp_path / "z"), "--reference-grasps", "-1"]
+    assert main(argv) == 2
+    assert "n_reference" in capsys.readouterr().err
+    assert not (tmp_path / "z").exists()
     assert not (tmp_path / "x").exists()
     assert not (tmp_path / "y").exists()

@@ -340,3 +340,30 @@ def test_experiment_fold_success_colours(tmp_path, learned):
         viz.open_recording(tmp_path / "f.rrd") as stream,
     ):
         viz.log_experiment_fold(stream, 0, library[1], None, poses, success[:3])
+
+
+def test_experiment_fold_draws_the_part_at_each_alignment(tmp_path, learned):
+    library, dictionary, _ = learned
+    part = dictionary[0].part
+    rng = np.random.default_rng(5)
+    modes = geometry.transform_from_pq(
+        rng.normal(scale=0.05, size=(2, 3)), geometry.random_quaternions(2, rng)
+    )
+    path = tmp_path / "a.rrd"
+    with viz.open_recording(path) as stream:
+        viz.log_experiment_fold(
+            stream, 0, library[1], dictionary[0], modes[:0], [], alignments=modes
+        )
+    rows = read_rrd(path)
+    base = f"/world/folds/{library[1].name}/aligned"
+    for j, pose in enumerate(modes):
+        (points,) = cells(rows, f"{base}/mode_{j}", "Points3D:positions")
+        moved = part.visual.positions_ @ pose[:3, :3].T + pose[:3, 3]
+        np.testing.assert_allclose(np.array(points), moved, atol=1e-6)  # float32 in rerun
+    with viz.open_recording(tmp_path / "b.rrd") as stream:
+        with pytest.raises(InputError, match="without a part"):
+            viz.log_experiment_fold(stream, 0, library[1], None, modes[:0], [], alignments=modes)
+        with pytest.raises(InputError, match=r"shape \(m, 4, 4\)"):
+            viz.log_experiment_fold(
+                stream, 0, library[1], dictionary[0], modes[:0], [], alignments=modes[:, :3]
+            )

@@ -5,7 +5,8 @@ mug, teapot and wine glass: a training model from --grasps surface-normal grasps
 --parts candidate parts ranked over the three other objects, the best part (K = 1, Table I)
 and the --k best transferring grasps to the held-out object from its visual model alone
 (Eq. 12), and --eval-grasps grasps sampled from each transferred density executed in
-simulation (Table III compares the two planners). Writes Markdown and CSV tables, a bar
+simulation (Table III compares the two planners, beside a reference: --reference-grasps
+grasps drawn from each object's own grasp density). Writes Markdown and CSV tables, a bar
 chart of Table III and experiment.json (every parameter and seed) to --output; with
 --dynamic N, N planner and N transferred grasps per object are replayed with dynamics (lift
 and shake) into table_dynamic.md, a second opinion on epsilon. Rerunning
@@ -171,9 +172,13 @@ def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
     """Write a rerun recording of a finished paper-sim run in ``output`` to ``rrd``.
 
     Training models (``world/objects``) and, per fold (``fold`` timeline), the held-out
-    object, the best part of its dictionary and the executed K = 1 transferred grasps,
-    green where they succeeded (read back from ``checkpoints/transfer-k1-NAME``).
+    object, the best part of its dictionary, that part moved onto the object by each mode of
+    its alignment (from ``experiment.json``, when the run recorded them) and the executed
+    K = 1 transferred grasps, green where they succeeded (read back from
+    ``checkpoints/transfer-k1-NAME``).
     """
+    import json
+
     import numpy as np
 
     from edgeparts import io, viz
@@ -184,6 +189,8 @@ def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
     models = [io.load_model(output / "models" / f"{name}.npz") for name in names]
     k = 1 if 1 in config.ks else min(config.ks)
     key = {"command": "experiment paper-sim", "config": config.as_dict()}
+    stored = json.loads((output / "experiment.json").read_text(encoding="utf-8"))
+    folds = {f["held_out"]: f for f in stored.get("folds", [])}
     with viz.open_recording(rrd, key=key, name="paper-sim") as stream:
         viz.log_library(stream, ObjectLibrary(models))
         x = 0.0
@@ -193,8 +200,16 @@ def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
                 output / "checkpoints" / f"transfer-k{k}-{name}", config.sim.threshold
             )
             offset = np.array([x, 0.0, -0.5])  # below the training models
+            modes = folds.get(name, {}).get(f"k{k}", {}).get("alignments")
             viz.log_experiment_fold(
-                stream, i, model, dictionary[0], batch.requested, batch.success, offset=offset
+                stream,
+                i,
+                model,
+                dictionary[0],
+                batch.requested,
+                batch.success,
+                offset=offset,
+                alignments=None if not modes else modes[0],
             )
             x += 2.0 * model.diameter + 0.15
     return rrd
