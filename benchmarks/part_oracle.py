@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io as io_text
 import json
 import sys
 import time
@@ -37,6 +38,7 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from edgeparts import geometry, io
+from edgeparts.io.files import write_text_atomic
 from edgeparts.models import ObjectLibrary, PartDictionary
 from edgeparts.parts import rank_parts, transfer
 from edgeparts.sim.objects import OBJECTS
@@ -91,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ranked {cfg['n_parts'] - report.resumed} candidates missing from the checkpoint")
     mesh = OBJECTS[name](segments=cfg["segments"])
     settings = SimSettings(**cfg["sim"])
-    bandwidth = tuple(cfg["sample_bandwidth"])
+    position_bw, orientation_bw = (float(b) for b in cfg["sample_bandwidth"])
     rows: list[dict[str, Any]] = []
     for rank, rp in enumerate(report.ranked, start=1):
         got = transfer(
@@ -99,7 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             models[name].visual,
             n_grasps=args.grasps,
             rng=np.random.default_rng(1000 + rp.index),
-            sample_bandwidth=(float(bandwidth[0]), float(bandwidth[1])),
+            sample_bandwidth=(position_bw, orientation_bw),
         )
         poses = geometry.transform_from_pq(got.positions, got.quaternions)
         batch = execute_poses(mesh, poses, settings=settings, workers=args.workers, progress=None)
@@ -123,12 +125,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             flush=True,
         )
     if args.csv is not None:
-        tmp = args.csv.with_name(args.csv.name + ".tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as f:
-            writer = csv.DictWriter(f, fieldnames=COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
-        tmp.replace(args.csv)
+        text = io_text.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+        write_text_atomic(args.csv, text.getvalue())
     rates = np.array([r["rate"] for r in rows])
     gen = np.array([r["generality"] for r in rows])
     planner = stored["table2"][name]["rate"]
