@@ -350,7 +350,12 @@ def lift_test(
             shape = p.createCollisionShape(
                 p.GEOM_MESH, fileName=str(obj_path), physicsClientId=client
             )
-            hand = p.loadURDF(_hand_path(spec, tmp), useFixedBase=False, physicsClientId=client)
+            hand = p.loadURDF(
+                _hand_path(spec, tmp),
+                useFixedBase=False,
+                flags=p.URDF_USE_IMPLICIT_CYLINDER,
+                physicsClientId=client,
+            )
         obj = p.createMultiBody(
             baseMass=mass,
             baseCollisionShapeIndex=shape,

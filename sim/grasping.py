@@ -18,7 +18,8 @@ per triangle of a concave mesh inside the query radius), advancing ``t`` by
 starts at ``step`` and doubles after each query that finds nothing (up to
 ``_MAX_RADIUS_STEPS`` steps), so motions through free space take a few queries; it falls
 back to ``step`` as soon as something is within it. A link touches when
-``0 <= d <= tolerance``. If PyBullet's distances ever disagree with the bound (a negative
+``0 <= d <= tolerance`` (half GraspIt's contact threshold, see :func:`execute_grasp`). If
+PyBullet's distances ever disagree with the bound (a negative
 distance after a step), the step is refined by bisection.
 
 Finger closing (BarrettHand breakaway)
@@ -219,18 +220,18 @@ def _translated(pose: np.ndarray, distance: float) -> np.ndarray:
     return out
 
 
-def _farthest_points(points: np.ndarray, count: int, min_separation: float) -> list[int]:
-    """Indices of up to ``count`` rows of ``points`` by farthest-point selection from row 0;
-    stops when the farthest remaining row is closer than ``min_separation`` to the chosen."""
-    chosen = [0]
-    gap = np.linalg.norm(points - points[0], axis=1)
-    while len(chosen) < count:
-        k = int(np.argmax(gap))
-        if gap[k] < min_separation:
-            break
-        chosen.append(k)
-        gap = np.minimum(gap, np.linalg.norm(points - points[k], axis=1))
-    return chosen
+def _distinct_contacts(on_body: np.ndarray, on_hand: np.ndarray, merge: float) -> list[int]:
+    """GraspIt's ``removeContactDuplicates``: rows sorted by distance, each kept unless a kept
+    row has both its points (on the object and on the link) within ``merge`` of its own."""
+    kept: list[int] = []
+    for i in range(len(on_body)):
+        if not any(
+            np.linalg.norm(on_body[i] - on_body[j]) < merge
+            and np.linalg.norm(on_hand[i] - on_hand[j]) < merge
+            for j in kept
+        ):
+            kept.append(i)
+    return kept
 
 
 def _close_finger(hand: Hand, body: int, finger: int, step: float, tolerance: float) -> None:
@@ -289,19 +290,27 @@ def _close_finger(hand: Hand, body: int, finger: int, step: float, tolerance: fl
 
 
 def _contacts(
-    hand: Hand, body: int, world2obj: np.ndarray, tolerance: float, per_link: int
+    hand: Hand, body: int, world2obj: np.ndarray, threshold: float, merge: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Contacts of every hand link within ``tolerance`` of ``body``, in the object frame."""
+    """Contacts of every hand link within ``threshold`` of ``body``, in the object frame.
+
+    As GraspIt's collision code finds them: every closest-point pair within the threshold
+    (PyBullet returns one per triangle of a concave mesh), then duplicates merged
+    (:func:`_distinct_contacts`). The normal is the direction between the two closest
+    points, PyBullet's ``contactNormalOnB`` negated so that it points into the object.
+    """
     positions, normals, links = [], [], []
     for link in hand.links:
-        rows = hand.closest_points(body, tolerance, link)
+        rows = hand.closest_points(body, threshold, link)
+        rows = [row for row in rows if row[8] >= 0.0]  # touching, not penetrating
         if not rows:
             continue
         rows = sorted(rows, key=lambda row: row[8])
+        on_hand = np.array([row[5] for row in rows], dtype=np.float64)
         on_body = np.array([row[6] for row in rows], dtype=np.float64)
         # contactNormalOnB points from B (the object) to A (the hand): negate for "into".
         into = -np.array([row[7] for row in rows], dtype=np.float64)
-        keep = _farthest_points(on_body, per_link, min_separation=tolerance)
+        keep = _distinct_contacts(on_body, on_hand, merge)
         positions.append(on_body[keep])
         normals.append(into[keep])
         links.extend([link] * len(keep))
@@ -325,8 +334,8 @@ def execute_grasp(
     backoff: float = 0.10,
     overshoot: float = 0.05,
     step: float = 0.002,
-    tolerance: float = 0.0005,
-    contacts_per_link: int = 4,
+    threshold: float = 1e-4,
+    merge_distance: float = 3e-3,
 ) -> GraspResult:
     """Execute a grasp kinematically: approach along +z until contact, close the fingers.
 
@@ -336,6 +345,12 @@ def execute_grasp(
     requested pose by ``overshoot``. Each finger then closes with the BarrettHand breakaway
     law until it touches the object or reaches its joint limits (module docstring). No link
     penetrates the object at any time.
+
+    Contact follows GraspIt (``Contact::THRESHOLD``, ``World::findContacts``): a motion
+    stops when a link's gap to the object is below ``threshold / 2``; the contacts are
+    then every closest-point pair within ``threshold`` of each link, with duplicates merged
+    (two contacts whose points on the object and on the link are both within
+    ``merge_distance`` are one, the closer kept: ``removeContactDuplicates``).
 
     Parameters
     ----------
@@ -362,10 +377,12 @@ def execute_grasp(
         doubles per empty query, up to 4 ``step`` (larger radii return one point per
         triangle within them and cost more than they save). Smaller steps are not more accurate
         (conservative advancement never tunnels through thin walls), only slower.
-    tolerance : float, metres
-        A link touches when its distance is in [0, tolerance]; > 0.
-    contacts_per_link : int
-        Keep at most this many contacts per link (farthest-point selection), >= 1.
+    threshold : float, metres
+        GraspIt's contact threshold, > 0: 0.1 mm (its value from 2010 until December 2016,
+        so the paper's; 0.2 mm since).
+    merge_distance : float, metres
+        Contacts closer than this are one (GraspIt's ``CONTACT_DUPLICATE_THRESHOLD``,
+        3 mm), > 0.
 
     Returns
     -------
@@ -398,8 +415,9 @@ def execute_grasp(
     backoff = check_scalar("backoff", backoff, "metres", allow_zero=True)
     overshoot = check_scalar("overshoot", overshoot, "metres", allow_zero=True)
     step = check_scalar("step", step, "metres")
-    tolerance = check_scalar("tolerance", tolerance, "metres")
-    per_link = check_count(contacts_per_link, "contacts_per_link")
+    threshold = check_scalar("threshold", threshold, "metres")
+    merge = check_scalar("merge_distance", merge_distance, "metres")
+    tolerance = 0.5 * threshold  # motions stop below half the threshold (GraspIt)
     spread = float(spread)
     if not 0.0 <= spread <= hand.spec.spread_limit:
         msg = f"Expected spread in [0, {hand.spec.spread_limit:.6g}] radians, got {spread!r}."
@@ -446,7 +464,7 @@ def execute_grasp(
         return result(GraspStatus.NO_CONTACT, reached, empty)
     for finger in range(3):
         _close_finger(hand, body, finger, step, tolerance)
-    contacts = _contacts(hand, body, world2obj, tolerance, per_link)
+    contacts = _contacts(hand, body, world2obj, threshold, merge)
     return result(GraspStatus.OK, reached, contacts)
 
 

@@ -95,71 +95,189 @@ def check_pose(name: str, pose: object) -> np.ndarray:
 
 @dataclass(frozen=True)
 class HandSpec:
-    """Dimensions (metres) and joint limits (radians) of the Barrett-like hand.
+    """Dimensions (metres) and joint limits (radians) of the Barrett hand, after GraspIt.
 
-    Defaults follow GraspIt's BarrettHand / the BH-262 data sheet; see
-    docs/simulation_hand.md for the sources and the simplifications.
+    The defaults are GraspIt's BarrettHand (``models/robots/Barrett``): the kinematics of
+    ``Barrett.xml`` and the collision shapes measured from its meshes (``palm.iv``,
+    ``link1.iv``-``link3.iv``), as boxes and cylinders; docs/simulation_hand.md lists them.
+    Every link frame has x along the link (radially outwards when open), y along the joint
+    axis and +z on the grasping side.
 
     Attributes
     ----------
     palm_width, palm_length, palm_thickness : float, metres
-        Palm box along x, y and z; its outer face is the plane z = 0.
+        The palm's contact plate along x, y and z (GraspIt: a disc of radius 44.5 mm cut to
+        |y| <= 26.5 mm, 9.8 mm thick); its face is the plane z = 0.
+    palm_depth : float, metres
+        Depth of the palm body below the face (82.9 mm); its lower part is a block
+        ``palm_width`` square from ``palm_depth`` up to ``slot_top``.
+    slot_top : float, metres
+        Depth of the slot between plate and body that the knuckles sit in (34.5 mm).
     spread_offset : float, metres
         |x| of the spread axes of F1 and F2 (25 mm).
     knuckle_radius : float, metres
-        Distance from a spread axis to the knuckle (proximal axis) of F1/F2, and |y| of F3's
-        knuckle (50 mm).
-    knuckle_height : float, metres
-        Height of the proximal axes above the palm surface (half the finger thickness, so an
-        open finger lies on the palm plane).
+        Distance from a spread axis to the flex axis of F1/F2, and |y| of F3's (50 mm).
+    axis_height : float, metres
+        Height of the flex axes above the palm face (GraspIt: -1 mm, just below it).
+    knuckle_width : float, metres
+        Width of the knuckle housings (F3's on the palm, link1 of F1 and F2), 24.8 mm.
+    knuckle_inner : float, metres
+        Radial distance from the palm centre (F3) or spread axis (F1, F2) where the housing
+        begins (27.6 mm).
+    knuckle_top : float, metres
+        Height of the housings above the palm face (12.8 mm): round heads about the flex
+        axes that stand proud of the face.
     proximal_length, distal_length : float, metres
-        Link lengths, joint axis to joint axis and joint axis to fingertip (70, 55 mm).
-    finger_width, finger_thickness : float, metres
-        Cross-section of the link boxes (along the joint axis and along the closing
-        direction).
+        Joint axis to joint axis, and joint axis to fingertip frame (70, 55 mm).
+    proximal_span : (float, float), metres
+        Where the proximal link's body runs along it, from its axis (14.25-57.75 mm).
+    proximal_width : float, metres
+        Its width along the joint axis (18.9 mm).
+    proximal_faces : (float, float), metres
+        Its back and inner (grasping) faces, below and above the joint line (-10, +14 mm).
+    distal_span : (float, float), metres
+        The distal link's body along it from its axis (-10.5 to 57 mm: the clevis around
+        the joint, the body, and the 2 mm tip beyond the tip frame).
+    distal_width : float, metres
+        Its width (23 mm).
+    distal_faces : (float, float), metres
+        Its back and inner faces (-5.3, +10.7 mm).
     spread_limit : float, radians
         Upper limit of the spread; the range is [0, spread_limit] (pi).
+    proximal_offset : float, radians
+        Angle of the proximal link above the palm plane at joint 0 (GraspIt: 5 deg).
     proximal_limit : float, radians
-        Upper limit of the proximal joints (140 deg).
+        Upper limit of the proximal joints (GraspIt: 144 deg).
     distal_limit : float, radians
-        Upper limit of the distal joints beyond the fixed offset (48 deg).
+        Upper limit of the distal joints beyond the fixed offset (48 deg: 144 / 3).
     distal_offset : float, radians
         Fixed bend of the distal link relative to the proximal link at ``q_d = 0`` (40 deg).
     coupling : float
         Distal rate over proximal rate while both close together (1/3).
     """
 
-    palm_width: float = 0.090
-    palm_length: float = 0.100
-    palm_thickness: float = 0.040
+    palm_width: float = 0.0886
+    palm_length: float = 0.053
+    palm_thickness: float = 0.0098
+    palm_depth: float = 0.0829
+    slot_top: float = 0.0345
     spread_offset: float = 0.025
     knuckle_radius: float = 0.050
-    knuckle_height: float = 0.009
+    axis_height: float = -0.001
+    knuckle_width: float = 0.0248
+    knuckle_inner: float = 0.0276
+    knuckle_top: float = 0.0128
     proximal_length: float = 0.070
+    proximal_span: tuple[float, float] = (0.01425, 0.05775)
+    proximal_width: float = 0.0189
+    proximal_faces: tuple[float, float] = (-0.010, 0.014)
     distal_length: float = 0.055
-    finger_width: float = 0.025
-    finger_thickness: float = 0.018
+    distal_span: tuple[float, float] = (-0.0105, 0.057)
+    distal_width: float = 0.023
+    distal_faces: tuple[float, float] = (-0.0053, 0.0107)
     spread_limit: float = math.pi
-    proximal_limit: float = math.radians(140.0)
+    proximal_offset: float = math.radians(5.0)
+    proximal_limit: float = math.radians(144.0)
     distal_limit: float = math.radians(48.0)
     distal_offset: float = math.radians(40.0)
     coupling: float = 1.0 / 3.0
 
     def __post_init__(self) -> None:
+        signed = ("axis_height", "spread_offset", "proximal_offset", "distal_offset")
         for f in fields(self):
             value = getattr(self, f.name)
-            allow_zero = f.name in ("spread_offset", "knuckle_height", "distal_offset")
-            ok = math.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)
+            if isinstance(value, tuple):
+                ok = len(value) == 2 and all(math.isfinite(v) for v in value)
+                ok = ok and value[0] < value[1]
+                if not ok:
+                    msg = f"Expected HandSpec.{f.name} as (low, high) metres, got {value!r}."
+                    raise InputError(msg)
+                continue
+            ok = math.isfinite(value) and (
+                True
+                if f.name == "axis_height"
+                else value >= 0.0
+                if f.name in signed
+                else value > 0.0
+            )
             if not ok:
-                bound = ">= 0" if allow_zero else "> 0"
+                bound = ">= 0" if f.name in signed else "> 0"
                 msg = f"Expected HandSpec.{f.name} to be a finite number {bound}, got {value!r}."
                 raise InputError(msg)
         if self.spread_limit > math.pi + 1e-12:
             msg = f"Expected HandSpec.spread_limit <= pi, got {self.spread_limit!r}."
             raise InputError(msg)
 
+    def link_shapes(self, link: str) -> list[tuple[str, tuple[float, ...], tuple[float, ...]]]:
+        """The collision shapes of a link, in its frame: ``(kind, centre (3,), size)`` with
+        kind ``"box"`` (size = the three edge lengths) or ``"cylinder"`` along the link's y
+        axis (size = (radius, length)).
+
+        Parameters
+        ----------
+        link : {"palm", "knuckle", "proximal", "distal"}
+            ``"knuckle"`` is the housing of F1 or F2 (link1), in the frame of its spread
+            joint with x towards the flex axis.
+        """
+        s = self
+        if link == "palm":
+            w, lp, t = s.palm_width, s.palm_length, s.palm_thickness
+            body = s.palm_depth - s.slot_top
+            spine = (-0.0428, 0.0119)  # GraspIt's spine between plate and body, along y
+            housing = self._housing(-1.0)
+            return [
+                ("box", (0.0, 0.0, -0.5 * t), (w, lp, t)),
+                ("box", (0.0, 0.0, -s.slot_top - 0.5 * body), (w, w, body)),
+                (
+                    "box",
+                    (0.0, 0.5 * sum(spine), -0.5 * (s.slot_top + t)),
+                    (s.knuckle_width, spine[1] - spine[0], s.slot_top - t),
+                ),
+                *housing,
+            ]
+        if link == "knuckle":
+            return self._housing(1.0, radial_axis="x")
+        if link == "proximal":
+            (a, b), (lo, hi) = s.proximal_span, s.proximal_faces
+            return [
+                ("box", (0.5 * (a + b), 0.0, 0.5 * (lo + hi)), (b - a, s.proximal_width, hi - lo)),
+                ("cylinder", (s.proximal_length, 0.0, 0.5 * (lo + hi)), (0.009, 0.0074)),
+            ]
+        if link == "distal":
+            (a, b), (lo, hi) = s.distal_span, s.distal_faces
+            return [
+                ("box", (0.5 * (a + b), 0.0, 0.5 * (lo + hi)), (b - a, s.distal_width, hi - lo))
+            ]
+        msg = (
+            f"Unknown hand link {link!r}; valid links are 'palm', 'knuckle', 'proximal', 'distal'."
+        )
+        raise InputError(msg)
+
+    def _housing(
+        self, sign: float, radial_axis: str = "y"
+    ) -> list[tuple[str, tuple[float, ...], tuple[float, ...]]]:
+        """A knuckle housing: a block from ``knuckle_inner`` out to the flex axis, from the
+        slot up to ``knuckle_top``, and a round head about the flex axis, in a frame whose
+        ``radial_axis`` points (times ``sign``) from the palm centre or spread axis to it."""
+        s = self
+        r0, r1 = s.knuckle_inner, s.knuckle_radius
+        head = s.knuckle_top - s.axis_height
+        z0 = -s.slot_top
+        block_c, block_len = sign * 0.5 * (r0 + r1), r1 - r0
+        if radial_axis == "y":
+            return [
+                ("box", (0.0, block_c, 0.5 * (z0 + s.knuckle_top)),
+                 (s.knuckle_width, block_len, s.knuckle_top - z0)),
+                ("xcylinder", (0.0, sign * r1, s.axis_height), (head, s.knuckle_width)),
+            ]  # fmt: skip
+        return [
+            ("box", (block_c, 0.0, 0.5 * (z0 + s.knuckle_top)),
+             (block_len, s.knuckle_width, s.knuckle_top - z0)),
+            ("cylinder", (sign * r1, 0.0, s.axis_height), (head, s.knuckle_width)),
+        ]  # fmt: skip
+
     def reach(self, link: str) -> float:
-        """Largest distance (metres) from a link's joint axis to a point of its box.
+        """Largest distance (metres) from a link's joint axis to a point of its shapes.
 
         Parameters
         ----------
@@ -170,8 +288,15 @@ class HandSpec:
         float, metres
             Bounds how far a link point moves per radian about its own joint axis.
         """
-        length = self.proximal_length if link == "proximal" else self.distal_length
-        return math.hypot(length, 0.5 * self.finger_thickness)
+        out = 0.0
+        for kind, (cx, _, cz), size in self.link_shapes(link):
+            if kind == "box":
+                hx, hz = 0.5 * size[0], 0.5 * size[2]
+                corners = [(cx + a * hx, cz + b * hz) for a in (-1, 1) for b in (-1, 1)]
+                out = max(out, *(math.hypot(x, z) for x, z in corners))
+            else:
+                out = max(out, math.hypot(cx, cz) + size[0])
+        return out
 
 
 def _f(x: float) -> str:
@@ -182,18 +307,24 @@ def _xyz(*v: float) -> str:
     return " ".join(_f(x) for x in v)
 
 
-def _link(name: str, box: tuple[float, float, float] | None, centre: Sequence[float]) -> str:
+def _link(name: str, shapes: Sequence[tuple[str, tuple[float, ...], tuple[float, ...]]]) -> str:
     inertial = (
         f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{_LINK_MASS}"/>'
         '<inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>\n'
     )
     geometry = ""
-    if box is not None:
-        shape = (
-            f'<origin xyz="{_xyz(*centre)}" rpy="0 0 0"/>'
-            f'<geometry><box size="{_xyz(*box)}"/></geometry>'
-        )
-        geometry = f"    <visual>{shape}</visual>\n    <collision>{shape}</collision>\n"
+    for kind, centre, size in shapes:
+        if kind == "box":
+            rpy, geom = "0 0 0", f'<box size="{_xyz(*size)}"/>'
+        else:  # URDF cylinders run along their z: turn them onto y (or x)
+            rpy = (
+                _xyz(0.5 * math.pi, 0.0, 0.0)
+                if kind == "cylinder"
+                else _xyz(0.0, 0.5 * math.pi, 0.0)
+            )
+            geom = f'<cylinder radius="{_f(size[0])}" length="{_f(size[1])}"/>'
+        shape = f'<origin xyz="{_xyz(*centre)}" rpy="{rpy}"/><geometry>{geom}</geometry>'
+        geometry += f"    <visual>{shape}</visual>\n    <collision>{shape}</collision>\n"
     return f'  <link name="{name}">\n{inertial}{geometry}  </link>\n'
 
 
@@ -218,11 +349,11 @@ def _joint(
 def urdf_text(spec: HandSpec) -> str:
     """The URDF of the hand described by ``spec``.
 
-    Links: ``palm`` (the base, its frame is the palm frame), ``f1_knuckle``, ``f2_knuckle``
-    (collision-free spread links), ``fK_proximal`` and ``fK_distal`` for K = 1, 2, 3.
-    Joints (all revolute, lower limit 0): ``f1_spread``, ``f2_spread``, ``fK_proximal``,
-    ``fK_distal``. Every inertial frame coincides with its link frame, so PyBullet's base
-    pose is the palm frame.
+    Links: ``palm`` (the base, its frame is the palm frame, with F3's knuckle housing),
+    ``f1_knuckle``, ``f2_knuckle`` (the spread links, GraspIt's link1), ``fK_proximal`` and
+    ``fK_distal`` for K = 1, 2, 3. Joints (all revolute, lower limit 0): ``f1_spread``,
+    ``f2_spread``, ``fK_proximal``, ``fK_distal``. Every inertial frame coincides with its
+    link frame, so PyBullet's base pose is the palm frame.
 
     Parameters
     ----------
@@ -234,15 +365,11 @@ def urdf_text(spec: HandSpec) -> str:
         The URDF document.
     """
     s = spec
-    prox_box = (s.proximal_length, s.finger_width, s.finger_thickness)
-    dist_box = (s.distal_length, s.finger_width, s.finger_thickness)
-    palm_box = (s.palm_width, s.palm_length, s.palm_thickness)
     half_pi = 0.5 * math.pi
     parts = ['<?xml version="1.0"?>\n<robot name="edgeparts_barrett">\n']
-    parts.append(_link("palm", palm_box, (0.0, 0.0, -0.5 * s.palm_thickness)))
-    # (finger, parent of the proximal joint, its origin and yaw, spread joint or None)
+    parts.append(_link("palm", s.link_shapes("palm")))
     for finger, sign in (("f1", 1.0), ("f2", -1.0)):
-        parts.append(_link(f"{finger}_knuckle", None, (0.0, 0.0, 0.0)))
+        parts.append(_link(f"{finger}_knuckle", s.link_shapes("knuckle")))
         # local x towards the knuckle (+y of the palm at spread 0); F1 opens about -z.
         parts.append(
             _joint(
@@ -256,22 +383,23 @@ def urdf_text(spec: HandSpec) -> str:
             )
         )
     bases = {
-        "f1": ("f1_knuckle", (s.knuckle_radius, 0.0, s.knuckle_height), 0.0),
-        "f2": ("f2_knuckle", (s.knuckle_radius, 0.0, s.knuckle_height), 0.0),
-        "f3": ("palm", (0.0, -s.knuckle_radius, s.knuckle_height), -half_pi),
+        "f1": ("f1_knuckle", (s.knuckle_radius, 0.0, s.axis_height), 0.0),
+        "f2": ("f2_knuckle", (s.knuckle_radius, 0.0, s.axis_height), 0.0),
+        "f3": ("palm", (0.0, -s.knuckle_radius, s.axis_height), -half_pi),
     }
     for finger in FINGERS:
         parent, origin, yaw = bases[finger]
-        parts.append(_link(f"{finger}_proximal", prox_box, (0.5 * s.proximal_length, 0.0, 0.0)))
-        parts.append(_link(f"{finger}_distal", dist_box, (0.5 * s.distal_length, 0.0, 0.0)))
-        # Local x radial (outwards), z the palm normal: turning about -y lifts x towards +z.
+        parts.append(_link(f"{finger}_proximal", s.link_shapes("proximal")))
+        parts.append(_link(f"{finger}_distal", s.link_shapes("distal")))
+        # Local x radial (outwards), z the palm normal: turning about -y lifts x towards +z;
+        # the proximal link starts proximal_offset above the palm plane (GraspIt: d + 5 deg).
         parts.append(
             _joint(
                 f"{finger}_proximal",
                 parent,
                 f"{finger}_proximal",
                 origin,
-                (0.0, 0.0, yaw),
+                (0.0, -s.proximal_offset, yaw),
                 (0.0, -1.0, 0.0),
                 s.proximal_limit,
             )
@@ -328,9 +456,11 @@ class Hand:
     proximal, distal : tuple of 3 int
         Link (= joint) indices of the proximal and distal links of F1, F2, F3.
     spread_joints : tuple of 2 int
-        Joint indices of the spread joints of F1 and F2.
-    links : tuple of 7 int
-        The links with collision geometry: palm, then (proximal, distal) of F1, F2, F3.
+        Joint indices of the spread joints of F1 and F2 (= link indices of their knuckle
+        housings).
+    links : tuple of 9 int
+        The links with collision geometry: palm, the knuckles of F1 and F2, then
+        (proximal, distal) of F1, F2, F3.
     """
 
     def __init__(self, client: int, spec: HandSpec | None = None) -> None:
@@ -344,7 +474,13 @@ class Hand:
         self.spec = HandSpec() if spec is None else spec
         with tempfile.TemporaryDirectory(prefix="edgeparts_hand_") as tmp:
             path = write_urdf(self.spec, Path(tmp) / "barrett.urdf")
-            self.body = p.loadURDF(str(path), useFixedBase=True, physicsClientId=client)
+            # Implicit cylinders: URDF cylinders otherwise become meshes with a 1 mm margin.
+            self.body = p.loadURDF(
+                str(path),
+                useFixedBase=True,
+                flags=p.URDF_USE_IMPLICIT_CYLINDER,
+                physicsClientId=client,
+            )
         index = {}
         for j in range(p.getNumJoints(self.body, physicsClientId=client)):
             info = p.getJointInfo(self.body, j, physicsClientId=client)
@@ -354,11 +490,13 @@ class Hand:
         self.distal = tuple(index[f"{f}_distal"] for f in FINGERS)
         self.spread_joints = (index["f1_spread"], index["f2_spread"])
         pairs = list(zip(self.proximal, self.distal, strict=True))
-        self.links = (self.palm, *(k for pair in pairs for k in pair))
+        self.links = (self.palm, *self.spread_joints, *(k for pair in pairs for k in pair))
         self._finger_of = {link: i for i, pair in enumerate(pairs) for link in pair}
+        self._finger_of.update({link: i for i, link in enumerate(self.spread_joints)})
 
     def finger_of(self, link: int) -> int | None:
-        """Finger index (0, 1, 2 for F1, F2, F3) of a link index, None for the palm."""
+        """Finger index (0, 1, 2 for F1, F2, F3) of a link index (F1 and F2 include their
+        knuckles), None for the palm (with F3's knuckle housing)."""
         return self._finger_of.get(int(link))
 
     def set_pose(self, palm2world: object) -> None:

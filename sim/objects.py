@@ -47,8 +47,9 @@ from edgeparts.io.files import write_text_atomic
 
 # fmt: off
 __all__ = [
-    "OBJECTS", "Mesh", "add_to_world", "goblet", "knife", "load_mesh", "make_object", "mug",
-    "pan", "pybullet_mug", "read_obj", "teapot", "wine_glass", "write_obj",
+    "BOWLS", "OBJECTS", "Bowl", "Mesh", "add_to_world", "bowl_placement", "goblet", "knife",
+    "load_mesh", "make_object", "mug", "pan", "pybullet_mug", "read_obj", "teapot", "wine_glass",
+    "write_obj",
 ]
 # fmt: on
 
@@ -340,7 +341,12 @@ def _ellipse(rc: float, zc: float, ar: float, az: float, p0: float, p1: float, n
 
 
 def goblet(*, segments: int = 48) -> Mesh:
-    """A goblet: foot 70 mm wide, stem 12 mm thick, bowl 84 mm wide and 4 mm thick, 152 mm tall.
+    """A goblet: a round bowl 100 mm wide with a 4 mm wall, a 16 mm stem and an 80 mm foot;
+    150 mm tall.
+
+    The bowl's outside is a sphere of radius 50 mm centred on the axis at z = 100 mm from the
+    stem up to its equator, then a vertical wall to the rounded rim at z = 150 mm (the round
+    bowl it shares with the other objects of Sec. V-A, :data:`BOWLS`).
 
     Parameters
     ----------
@@ -348,24 +354,29 @@ def goblet(*, segments: int = 48) -> Mesh:
         Angular divisions of the surface of revolution.
     """
     segments = check_count(segments, "segments")
-    p0 = math.asin(6.0 / 42.0)
-    q1 = math.asin(6.0 / 38.0)
+    p0 = math.asin(8.0 / 50.0)
+    q1 = math.asin(8.0 / 46.0)
     profile = _profile(
-        [[0, 0], [33, 0]],
-        _arc((33, 2), 2, -math.pi / 2, math.pi / 2, 5),
-        [[8, 9], [6, 15]],
-        _ellipse(0, 115, 42, 49.5, p0, math.pi / 2, 9),
-        [[42, 150]],
-        _arc((40, 150), 2, 0.0, math.pi, 6),
-        [[38, 115]],
-        _ellipse(0, 115, 38, 45, math.pi / 2, q1, 9),
-        [[0, 115 - 45]],
+        [[0, 0], [38, 0]],
+        _arc((38, 2), 2, -math.pi / 2, math.pi / 2, 5),
+        [[12, 8], [8, 14]],
+        _ellipse(0, 100, 50, 50, p0, math.pi / 2, 10),
+        [[50, 148]],
+        _arc((48, 148), 2, 0.0, math.pi, 6),
+        [[46, 100]],
+        _ellipse(0, 100, 46, 46, math.pi / 2, q1, 10),
+        [[0, 100 - 46]],
     )
     return Mesh("goblet", *_revolve(profile, segments))
 
 
 def wine_glass(*, segments: int = 48) -> Mesh:
-    """A wine glass: tulip bowl 80 mm wide, 2-4 mm walls, 8 mm stem, 73 mm foot, 201 mm tall.
+    """A wine glass: a bowl 100 mm wide with 2.5 mm walls narrowing to a 76 mm rim, a 9.6 mm
+    stem, an 80 mm foot; 184 mm tall (the proportions of GraspIt's ``glass.iv``).
+
+    The bowl's lower half is a sphere of radius 50 mm centred on the axis at z = 110 mm
+    (:data:`BOWLS`); above its equator a half ellipse (50 x 114 mm) narrows it to a rim of
+    radius 38 mm at z = 184 mm.
 
     Parameters
     ----------
@@ -373,30 +384,40 @@ def wine_glass(*, segments: int = 48) -> Mesh:
         Angular divisions of the surface of revolution.
     """
     segments = check_count(segments, "segments")
-    p0 = math.asin(4.0 / 40.0)
-    p1 = math.pi - math.acos(35.0 / 60.0)  # outer rim at z = 200
-    q1 = math.pi - math.acos(35.0 / 56.0)  # inner rim at z = 200
-    r_out, r_in = 40.0 * math.sin(p1), 38.0 * math.sin(q1)
-    mid, half = 0.5 * (r_out + r_in), 0.5 * (r_out - r_in)
-    q0 = math.asin(2.0 / 38.0)
+    cz, az = 110.0, 114.0
+    p0 = math.asin(4.8 / 50.0)
+    pr = math.pi - math.asin(38.0 / 50.0)  # the outer rim, on the upper ellipse
+    z_rim = cz - az * math.cos(pr)
+    qi = math.pi - math.asin(35.5 / 47.5)  # the inner rim, at the same height
+    az_in = (z_rim - cz) / -math.cos(qi)
+    q0 = math.asin(2.0 / 47.5)
     profile = _profile(
-        [[0, 0], [35, 0]],
-        _arc((35, 1.5), 1.5, -math.pi / 2, math.pi / 2, 5),
-        [[6, 8], [4, 12]],
-        _ellipse(0, 165, 40, 60, p0, p1, 13),
-        _arc((mid, 200), half, 0.0, math.pi, 6),
-        _ellipse(0, 165, 38, 56, q1, q0, 13),
-        [[0, 165 - 56]],
+        [[0, 0], [38, 0]],
+        _arc((38, 1.5), 1.5, -math.pi / 2, math.pi / 2, 5),
+        np.array([[8.0, 8.0], [4.8, 14.0]]),
+        _ellipse(0, cz, 50, 50, p0, math.pi / 2, 10),
+        _ellipse(0, cz, 50, az, math.pi / 2, pr, 8)[1:],
+        _arc((36.75, z_rim), 1.25, 0.0, math.pi, 6),
+        _ellipse(0, cz, 47.5, az_in, qi, math.pi / 2, 8),
+        _ellipse(0, cz, 47.5, 47.5, math.pi / 2, q0, 10)[1:],
+        [[0, cz - 47.5]],
     )
     return Mesh("wine_glass", *_revolve(profile, segments))
 
 
 def mug(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
-    """A mug: outer radius 40 mm, inner 37 mm, 101.5 mm tall, 3 mm bottom, a handle on +x.
+    """A round-bellied mug: 104 mm wide, 100 mm tall, a foot ring and a D handle on +x (the
+    proportions of GraspIt's ``mug.iv``).
 
-    The handle is a half torus (major radius 25 mm, minor 6 mm) in the xz-plane whose end
-    caps are buried in the wall (x = 38.5 mm), a second closed shell that interpenetrates the
-    body; the hole of the handle spans x = 40 to 57.5 mm and z = 36 to 74 mm (at y = 0).
+    The belly's outside is a sphere of radius 52 mm centred on the axis at z = 42 mm, from
+    the base (radius 30.7 mm at z = 0) up to its equator (:data:`BOWLS`); above it a half
+    ellipse (52 x 106 mm) tapers the wall to a rim of radius 43.5 mm at z = 100 mm. The
+    inside is a cylinder of radius 41 mm above a round floor (radius 41 mm about z = 45 mm,
+    4 mm above the base).
+
+    The handle is a tube of radius 7 mm along a half ellipse in the xz-plane (31 mm out,
+    from z = 20 to 80 mm), whose end caps are buried in the wall, a second closed shell that
+    interpenetrates the body; it reaches 81 mm from the axis.
 
     Parameters
     ----------
@@ -407,24 +428,32 @@ def mug(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
     """
     segments = check_count(segments, "segments")
     tube_segments = check_count(tube_segments, "tube_segments")
+    cz, az = 42.0, 106.0
+    p0 = math.acos(40.5 / 52.0)  # the belly meets the base's rounded edge at z = 1.5
+    pr = math.pi - math.asin(43.5 / 52.0)
+    z_rim = cz - az * math.cos(pr)
     profile = _profile(
-        [[0, 0]],
-        _arc((37, 3), 3, -math.pi / 2, 0.0, 5),
-        [[40, 100]],
-        _arc((38.5, 100), 1.5, 0.0, math.pi, 6),
-        [[37, 3], [0, 3]],
+        np.array([[0.0, 0.0], [29.5, 0.0]]),
+        _ellipse(0, cz, 52, 52, p0, math.pi / 2, 12),
+        _ellipse(0, cz, 52, az, math.pi / 2, pr, 8)[1:],
+        _arc((42.25, z_rim), 1.25, 0.0, math.pi, 6),
+        [[41, 45]],
+        _ellipse(0, 45, 41, 41, math.pi / 2, 0.0, 10)[1:],
     )
     t = np.linspace(0.0, math.pi, 3 * tube_segments + 1)
-    line = np.stack([38.5 + 25.0 * np.sin(t), np.zeros_like(t), 55.0 + 25.0 * np.cos(t)], 1)
-    handle = _tube(line * _MM, np.full(len(t), 6.0 * _MM), tube_segments)
+    base = 44.0 + (42.0 - 44.0) * t / math.pi  # the caps sit in the wall at the top and bottom
+    line = np.stack([base + 31.0 * np.sin(t), np.zeros_like(t), 50.0 + 30.0 * np.cos(t)], 1)
+    handle = _tube(line * _MM, np.full(len(t), 7.0 * _MM), tube_segments)
     return _union("mug", _revolve(profile, segments), handle)
 
 
 def teapot(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
-    """A teapot: a closed body 124 mm wide and 138 mm tall with a lid knob, a handle on -x and
-    a tapering spout on +x (swept tubes buried in the body, extra closed shells).
+    """A teapot: a round body 110 mm wide on a foot, a lid with a knob, a handle on -x and a
+    tapering spout on +x (swept tubes buried in the body, extra closed shells); 122 mm tall.
 
-    Overall about 195 mm along x (handle to spout tip).
+    The body is a sphere of radius 55 mm centred on the axis at z = 46 mm (:data:`BOWLS`),
+    cut flat at the bottom (a base of radius 30 mm on z = 0) and by the lid opening (radius
+    35 mm) at the top. Overall about 195 mm along x (handle to spout tip).
 
     Parameters
     ----------
@@ -435,20 +464,26 @@ def teapot(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
     """
     segments = check_count(segments, "segments")
     tube_segments = check_count(tube_segments, "tube_segments")
-    dome = math.hypot(40.0, 19.0)  # lid: a spherical cap through (40, 99), centre (0, 80)
+    R, cz = 55.0, 46.0
+    foot = math.sqrt(R * R - cz * cz)  # the sphere cut flat at z = 0: radius 30.1 mm
+    p0 = math.asin(foot / R)
+    p1 = math.pi - math.asin(35.0 / R)
+    z1 = cz - R * math.cos(p1)
+    dome_c = z1 - 22.0  # the lid: a spherical cap through (34, z1 + 2)
+    dome = math.hypot(34.0, z1 + 2 - dome_c)
     profile = _profile(
-        [[0, 0]],
-        _ellipse(30, 50, 32, 50, 0.0, math.pi - 0.5, 14),
-        [[44, 97], [40, 99]],
-        _arc((0, 80), dome, math.atan2(19, 40), math.acos(6 / dome), 8),
-        _arc((0, 131), 7, -math.acos(4.5 / 7), math.pi / 2, 6),
+        np.array([[0.0, 0.0], [foot, 0.0]]),
+        _ellipse(0, cz, R, R, p0, p1, 16)[1:],
+        [[37, z1 + 1.5], [34, z1 + 2]],
+        _arc((0, dome_c), dome, math.atan2(z1 + 2 - dome_c, 34), math.acos(5 / dome), 8),
+        _arc((0, dome_c + dome + 4), 6, -math.acos(4.0 / 6), math.pi / 2, 6),
     )
     n = 3 * tube_segments + 1
     t = np.linspace(0.0, math.pi, n)
-    handle_line = np.stack([-(45.0 + 38.0 * np.sin(t)), np.zeros(n), 52.0 + 30.0 * np.cos(t)], 1)
+    handle_line = np.stack([-(44.0 + 36.0 * np.sin(t)), np.zeros(n), 50.0 + 28.0 * np.cos(t)], 1)
     handle = _tube(handle_line * _MM, np.full(n, 7.0 * _MM), tube_segments)
     s = np.linspace(0.0, 1.0, n)[:, None]
-    a, b, c = np.array([40.0, 0, 30]), np.array([85.0, 0, 45]), np.array([105.0, 0, 95])
+    a, b, c = np.array([42.0, 0, 28]), np.array([85.0, 0, 42]), np.array([105.0, 0, 92])
     spout_line = (1 - s) ** 2 * a + 2 * (1 - s) * s * b + s**2 * c
     spout = _tube(spout_line * _MM, (12.0 - 6.5 * s[:, 0]) * _MM, tube_segments)
     return _union("teapot", _revolve(profile, segments), handle, spout)
@@ -570,6 +605,64 @@ def knife(*, segments: int = 48, tube_segments: int = 12) -> Mesh:
         2.2 * _MM,
     )
     return _union("knife", _revolve(profile, segments), blade)
+
+
+@dataclass(frozen=True)
+class Bowl:
+    """The round bowl a generated object is built around: a sphere centred on its z axis.
+
+    The four objects of the simulated experiment "share one obvious common part - a
+    round-shaped bowl" (Sec. V-A); this records where each generator put it, so that the
+    ground-truth placement of one object's bowl on another's is known
+    (:func:`bowl_placement`).
+
+    Attributes
+    ----------
+    centre_z : float, metres
+        Height of the sphere's centre on the axis, object frame.
+    radius : float, metres
+    """
+
+    centre_z: float
+    radius: float
+
+
+BOWLS: dict[str, Bowl] = {
+    "goblet": Bowl(0.100, 0.050),
+    "mug": Bowl(0.042, 0.052),
+    "teapot": Bowl(0.046, 0.055),
+    "wine_glass": Bowl(0.110, 0.050),
+}
+
+
+def bowl_placement(source: str, target: str, roll: float = 0.0) -> np.ndarray:
+    """The rigid motion that puts ``source``'s bowl on ``target``'s (:data:`BOWLS`).
+
+    The bowls are spheres on the objects' z axes, so the motion is a turn by ``roll``
+    about the axis followed by the shift along it that brings the centres together; every
+    roll is equally right for the bowl itself (it only decides where handles and spouts go).
+
+    Parameters
+    ----------
+    source, target : str
+        Names in :data:`BOWLS`.
+    roll : float, radians
+
+    Returns
+    -------
+    ndarray of shape (4, 4)
+        source2target: maps points in the source object's frame to the target's.
+    """
+    for name in (source, target):
+        if name not in BOWLS:
+            valid = ", ".join(repr(k) for k in BOWLS)
+            msg = f"Object {name!r} has no known bowl; objects with one are {valid}."
+            raise InputError(msg)
+    c, s = math.cos(roll), math.sin(roll)
+    out = np.eye(4)
+    out[:2, :2] = [[c, -s], [s, c]]
+    out[2, 3] = BOWLS[target].centre_z - BOWLS[source].centre_z
+    return out
 
 
 OBJECTS: dict[str, Callable[[], Mesh]] = {

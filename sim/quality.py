@@ -186,6 +186,8 @@ def grasp_wrenches(
     torque_scale: float,
     settings: QualitySettings | None = None,
     tangents=None,
+    *,
+    friction=None,
 ) -> np.ndarray:
     """Return the friction-cone edge wrenches of a set of point contacts.
 
@@ -210,6 +212,10 @@ def grasp_wrenches(
         by about 2 % (up to 5 %) with 8 edges, as the polygonal cones turn about their
         normals. Pass tangents that move with the hand to make the result exactly
         invariant.
+    friction : array_like of shape (k,), optional
+        Each contact's own friction coefficient (> 0), for contacts between different
+        materials (GraspIt: its ``cofTable``, e.g. the Barrett's wood links 0.3 and plastic
+        palm 0.2 on glass); by default every contact has ``settings.mu``.
 
     Returns
     -------
@@ -223,7 +229,8 @@ def grasp_wrenches(
     v = np.cross(n, u)
     angles = 2.0 * np.pi * np.arange(settings.n_edges) / settings.n_edges
     cos, sin = np.cos(angles)[None, :, None], np.sin(angles)[None, :, None]
-    forces = n[:, None, :] + settings.mu * (cos * u[:, None, :] + sin * v[:, None, :])
+    mu = _check_friction(friction, len(p), settings.mu)[:, None, None]
+    forces = n[:, None, :] + mu * (cos * u[:, None, :] + sin * v[:, None, :])
     torques = np.cross((p - c)[:, None, :], forces) / scale
     return np.concatenate([forces, torques], axis=-1).reshape(-1, _WRENCH_DIM)
 
@@ -236,6 +243,7 @@ def ferrari_canny(
     settings: QualitySettings | None = None,
     tangents=None,
     *,
+    friction=None,
     volume: bool = True,
 ) -> GraspQuality:
     """Return the Ferrari-Canny epsilon and volume of the L1 grasp wrench space.
@@ -254,6 +262,8 @@ def ferrari_canny(
         Friction, cone edges and success threshold; default ``QualitySettings()``.
     tangents : array_like of shape (k, 3), optional
         First tangent of every contact frame, see :func:`grasp_wrenches`.
+    friction : array_like of shape (k,), optional
+        Per-contact friction coefficients, see :func:`grasp_wrenches`.
     volume : bool
         Compute the volume (default). If False, the volume is reported as NaN and the 6-D
         hull is skipped when a cheap test proves epsilon = 0: the contact forces (or the
@@ -270,7 +280,9 @@ def ferrari_canny(
         volume (0 if degenerate, NaN if not computed), success and the parameters used.
     """
     settings = _check_settings(settings)
-    wrenches = grasp_wrenches(positions, normals, centre, torque_scale, settings, tangents)
+    wrenches = grasp_wrenches(
+        positions, normals, centre, torque_scale, settings, tangents, friction=friction
+    )
     scale = float(torque_scale)
     epsilon, vol = _hull_quality(wrenches, volume=volume)
     return GraspQuality(
@@ -336,6 +348,24 @@ def _outside_a_projection(wrenches: np.ndarray) -> bool:
         if float((part @ w).min()) >= 0.0:
             return True
     return False
+
+
+def _check_friction(friction: object, k: int, default: float) -> np.ndarray:
+    """Per-contact friction coefficients (k,): ``friction`` checked, or ``default`` for all."""
+    if friction is None:
+        return np.full(k, float(default))
+    try:
+        mu = np.asarray(friction, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        msg = f"Expected friction as numbers of shape ({k},), got {type(friction).__name__}."
+        raise InputError(msg) from err
+    if mu.shape != (k,):
+        msg = f"Expected friction coefficients of shape ({k},) (one per contact), got {mu.shape}."
+        raise InputError(msg)
+    if not (np.isfinite(mu).all() and (mu > 0).all()):
+        msg = f"Expected friction coefficients > 0 and finite, got {np.array2string(mu)}."
+        raise InputError(msg)
+    return mu
 
 
 def _check_settings(settings: object) -> QualitySettings:

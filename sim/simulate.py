@@ -58,8 +58,12 @@ class SimSettings:
     Attributes
     ----------
     mu : float
-        Coulomb friction coefficient of the contacts (default 0.3, see
+        Coulomb friction coefficient of the finger links' contacts (default 0.3: GraspIt's
+        wood, the Barrett's links, on glass; see
         :class:`edgeparts.sim.quality.QualitySettings`).
+    palm_mu : float
+        Friction coefficient of the palm's contacts (default 0.2: GraspIt's plastic, the
+        Barrett's palm, on glass).
     n_edges : int
         Edges of each linearised friction cone (GraspIt: 8).
     threshold : float
@@ -73,6 +77,7 @@ class SimSettings:
     """
 
     mu: float = 0.3
+    palm_mu: float = 0.2
     n_edges: int = 8
     threshold: float = 0.05
     standoff: float = 0.02
@@ -81,6 +86,7 @@ class SimSettings:
 
     def __post_init__(self) -> None:
         self.quality()  # validates mu, n_edges, threshold
+        QualitySettings(mu=self.palm_mu)  # validates palm_mu
         for name in ("standoff", "backoff"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -93,6 +99,10 @@ class SimSettings:
     def quality(self) -> QualitySettings:
         """The Ferrari-Canny settings."""
         return QualitySettings(mu=self.mu, n_edges=self.n_edges, threshold=self.threshold)
+
+    def friction(self, fingers: np.ndarray) -> np.ndarray:
+        """Friction coefficient of each contact (k,) from its finger index (-1: the palm)."""
+        return np.where(np.asarray(fingers) < 0, self.palm_mu, self.mu)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON values."""
@@ -226,7 +236,15 @@ def _execute(mesh: Mesh, poses: np.ndarray, settings: SimSettings) -> GraspBatch
         reached[i] = res.palm2obj
         n_contacts[i], n_fingers[i] = res.n_contacts, res.n_fingers_in_contact
         if res.status is GraspStatus.OK and res.n_contacts > 0:
-            q = ferrari_canny(res.positions, res.normals, centre, scale, quality, volume=False)
+            q = ferrari_canny(
+                res.positions,
+                res.normals,
+                centre,
+                scale,
+                quality,
+                friction=settings.friction(res.fingers),
+                volume=False,
+            )
             eps[i], vol[i] = q.epsilon, q.volume
     return GraspBatch(poses, reached, status, eps, vol, n_contacts, n_fingers, settings.threshold)
 

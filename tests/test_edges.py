@@ -835,7 +835,9 @@ def test_rendered_mug_primitives_agree_with_the_mesh_and_the_depth_buffer():
         cv2.INTER_LINEAR,
     )[0]
     finite = np.isfinite(depth)
-    assert finite.mean() > 0.8
+    # Near the silhouette of the round belly the interpolation reaches the background:
+    # 74% of the texture primitives have four pixels on the mug (the straight old mug 80%).
+    assert finite.mean() > 0.65
     error = np.abs(e.positions[texture, 2][finite] - depth[finite])
     assert np.median(error) < 3e-4  # measured 0.09 mm
 

@@ -32,7 +32,7 @@ def explored(tmp_path_factory):
     folder = tmp_path_factory.mktemp("ingest_replay")
     bag = folder / "mug.mcap"
     settings = ExplorationSettings(n_survey=4, n_trials=3)
-    record_exploration(bag, "mug", np.random.default_rng(3), settings=settings)
+    record_exploration(bag, "mug", np.random.default_rng(5), settings=settings)  # 3 of 3 held
     result = ingest(bag, rng=np.random.default_rng(0))
     rrd = replay_ingest(folder / "mug.rrd", [bag], result)
     return {"bag": bag, "result": result, "rrd": rrd, "rows": read_rrd(rrd), "folder": folder}

@@ -78,7 +78,9 @@ def test_cube_power_grasp_is_held(power_grasp):
 
 def test_palm_resting_on_top_with_open_fingers_drops_the_cube():
     # The palm touches the top face and the fingers stay open: the cube falls off the palm.
-    outcome = lift_test(cube(), open_result(facing_down(HALF + 1e-4)), mu=1.0, closing=0.0)
+    # (A 5 cm cube fits between the knuckle housings, which start 27.6 mm out on the palm.)
+    half = 0.025
+    outcome = lift_test(cube(half), open_result(facing_down(half + 1e-4)), mu=1.0, closing=0.0)
     assert outcome.outcome is DynamicOutcome.DROPPED
     assert outcome.penetration < 0.005  # it did start (V-HACD pieces are ~1 mm larger)
 

@@ -133,10 +133,11 @@ def test_urdf_is_valid_xml_and_loads(client, tmp_path):
 
 
 def test_hand_link_ids(hand):
-    assert len(hand.links) == 7
+    assert len(hand.links) == 9  # palm, two knuckle housings, three fingers of two links
     assert hand.links[0] == -1
     assert len(set(hand.proximal + hand.distal + hand.spread_joints)) == 8
     assert [hand.finger_of(k) for k in hand.distal] == [0, 1, 2]
+    assert [hand.finger_of(k) for k in hand.spread_joints] == [0, 1]  # GraspIt's link1
     assert hand.finger_of(-1) is None
 
 
@@ -152,38 +153,52 @@ def link_frame(hand, link) -> np.ndarray:
 def test_forward_kinematics_match_spec(client, hand):
     hand.set_joints(0.0, np.zeros(3), np.zeros(3))
     knuckles = np.array([link_frame(hand, k)[:3, 3] for k in hand.proximal])
-    h = SPEC.knuckle_height
-    np.testing.assert_allclose(knuckles, [[0.025, 0.05, h], [-0.025, 0.05, h], [0, -0.05, h]])
+    h = SPEC.axis_height
+    np.testing.assert_allclose(
+        knuckles, [[0.025, 0.05, h], [-0.025, 0.05, h], [0, -0.05, h]], atol=1e-12
+    )
     for prox, dist in zip(hand.proximal, hand.distal, strict=True):
         Tp, Td = link_frame(hand, prox), link_frame(hand, dist)
         assert np.linalg.norm(Td[:3, 3] - Tp[:3, 3]) == pytest.approx(0.070)
+        # GraspIt's theta = d + 5 deg: the open proximal link rises 5 deg above the palm.
+        assert math.asin(Tp[2, 0]) == pytest.approx(SPEC.proximal_offset)
         # The distal link is bent towards +z by the fixed offset.
         angle = math.acos(np.clip(Tp[:3, 0] @ Td[:3, 0], -1, 1))
         assert angle == pytest.approx(SPEC.distal_offset)
         assert Td[2, 0] > 0
+        # Barrett.xml's tip frames at zero joints: (+-25, 158.6, 44.0) and (0, -158.6, 44.0).
+        tip = Td[:3, 3] + SPEC.distal_length * Td[:3, 0]
+        assert abs(tip[1]) == pytest.approx(0.1586, abs=1e-4)
+        assert tip[2] == pytest.approx(0.0440, abs=1e-4)
     lengths = [p.getCollisionShapeData(hand.body, k, physicsClientId=client)[0][3][0]
                for k in hand.distal]  # fmt: skip
-    np.testing.assert_allclose(lengths, 0.055)
+    np.testing.assert_allclose(lengths, SPEC.distal_span[1] - SPEC.distal_span[0])
     # Spread pi/2: F1 and F2 knuckles swing outwards to (+-75, 0) mm and face each other.
     hand.set_joints(math.pi / 2, np.zeros(3), np.zeros(3))
     k1, k2 = (link_frame(hand, k) for k in hand.proximal[:2])
     np.testing.assert_allclose(k1[:3, 3], [0.075, 0, h], atol=1e-9)
     np.testing.assert_allclose(k2[:3, 3], [-0.075, 0, h], atol=1e-9)
-    assert k1[:3, 0] @ k2[:3, 0] == pytest.approx(-1.0)
+    # facing each other, each raised by the 5 deg offset
+    assert k1[:3, 0] @ k2[:3, 0] == pytest.approx(-math.cos(2.0 * SPEC.proximal_offset))
 
 
 def test_palm_frame_convention(hand):
     palm2world = rigid([0.3, -1.2, 0.7], [0.1, 0.2, 0.3])
     hand.set_pose(palm2world)
     np.testing.assert_allclose(hand.pose(), palm2world, atol=1e-7)
-    # Fingers close towards +z: a proximal link at 90 deg points along the palm z axis.
-    hand.set_joints(0.0, np.full(3, math.pi / 2), np.zeros(3))
+    # Fingers close towards +z: a proximal link at 90 deg (85 deg of joint beyond GraspIt's
+    # 5 deg offset) points along the palm z axis.
+    hand.set_joints(0.0, np.full(3, math.pi / 2 - SPEC.proximal_offset), np.zeros(3))
     for k in hand.proximal:
         np.testing.assert_allclose(link_frame(hand, k)[:3, 0], palm2world[:3, 2], atol=1e-7)
-    # Palm outer face is the plane z = 0 of the palm frame.
+    # The palm's contact plate has its face on the plane z = 0 of the palm frame; the knuckle
+    # housings stand 12.8 mm proud of it (GraspIt's palm.iv).
     hand.set_pose(np.eye(4))
+    plate = p.getCollisionShapeData(hand.body, -1, physicsClientId=hand.client)[0]
+    assert plate[2] == p.GEOM_BOX
+    assert plate[5][2] + 0.5 * plate[3][2] == pytest.approx(0.0, abs=1e-9)
     _, hi = p.getAABB(hand.body, -1, physicsClientId=hand.client)
-    assert hi[2] == pytest.approx(0.0, abs=2e-3)  # AABB padded by the collision margin
+    assert hi[2] == pytest.approx(SPEC.knuckle_top, abs=4e-3)  # AABB padded by the margin
 
 
 def test_set_joints_and_pose_validation(hand):
@@ -265,6 +280,32 @@ def test_box_grasp_contacts_on_faces(client, hand):
     for point, normal, axis in zip(pos, result.normals, gap.argmin(axis=1), strict=True):
         assert -np.sign(point[axis]) * normal[axis] > 0.9
     assert min_distance(client, hand, body) >= -5e-4
+
+
+def test_contacts_follow_graspits_threshold_and_duplicate_merging(client, hand):
+    # A wide plate under the palm: the knuckle housings, 12.8 mm proud of the palm face,
+    # touch it along their round heads; GraspIt keeps every closest point within its 0.1 mm
+    # threshold and merges those closer than 3 mm, so each head leaves a row of contacts.
+    plate = box(client, [0.2, 0.06, 0.005], rigid([0, 0, 0], [0, 0, 0.04]))  # between fingers
+    result = execute_grasp(client, hand, plate, np.eye(4), backoff=0.0, overshoot=0.05)
+    assert result.status == GraspStatus.OK
+    gap = result.palm2obj[2, 3] + SPEC.knuckle_top - (0.04 - 0.005)
+    assert -1e-7 <= -gap <= 0.5e-4  # stopped within half the threshold, no penetration
+    housings = [hand.palm, *hand.spread_joints]
+    on = np.isin(result.links, housings)  # (the closing fingers meet the plate's edges)
+    np.testing.assert_allclose(result.positions[on, 2], 0.035, atol=1e-7)  # its underside
+    np.testing.assert_allclose(result.normals[on], np.tile([0.0, 0.0, 1.0], (on.sum(), 1)),
+                               atol=1e-6)  # fmt: skip
+    for link in housings:
+        mine = result.positions[result.links == link]
+        assert len(mine) >= 2
+        gaps = np.linalg.norm(mine[:, None] - mine[None], axis=-1)[np.triu_indices(len(mine), 1)]
+        assert gaps.min() >= 3e-3 - 1e-9
+        assert np.ptp(mine[:, 0]) <= SPEC.knuckle_width + 1e-6  # across the head's width
+    # palm contacts (F3's housing) are the palm's; the knuckles belong to F1 and F2
+    assert set(result.fingers[result.links == hand.palm].tolist()) == {-1}
+    knuckles = np.isin(result.links, hand.spread_joints)
+    assert set(result.fingers[knuckles].tolist()) == {0, 1}
 
 
 def test_breakaway_distal_keeps_closing(client, hand):

@@ -17,10 +17,10 @@ from edgeparts.sim.objects import Mesh
 
 # name -> (height, width along y, x range) in metres: plausible ranges for the real objects
 SIZES = {
-    "goblet": ((0.12, 0.20), (0.06, 0.10), (-0.05, 0.05)),
-    "mug": ((0.08, 0.12), (0.07, 0.09), (-0.045, 0.08)),
+    "goblet": ((0.12, 0.20), (0.06, 0.105), (-0.055, 0.055)),
+    "mug": ((0.08, 0.12), (0.07, 0.11), (-0.055, 0.085)),
     "teapot": ((0.10, 0.18), (0.09, 0.15), (-0.11, 0.13)),
-    "wine_glass": ((0.17, 0.23), (0.06, 0.09), (-0.05, 0.05)),
+    "wine_glass": ((0.17, 0.23), (0.06, 0.105), (-0.055, 0.055)),
     "pan": ((0.045, 0.06), (0.19, 0.22), (-0.11, 0.28)),
     "knife": ((0.28, 0.30), (0.02, 0.025), (-0.012, 0.025)),
 }
@@ -107,8 +107,8 @@ def test_vessels_have_real_cavities(meshes):
 def test_mug_handle_has_a_hole(meshes):
     mug = meshes["mug"]
     y = np.array([0.0, 1.0, 0.0])
-    assert len(ray_hits(mug, [0.049, -0.2, 0.055], y)) == 0  # through the loop centre
-    assert len(ray_hits(mug, [0.062, -0.2, 0.0552], y)) == 2  # through the tube
+    assert len(ray_hits(mug, [0.060, -0.2, 0.050], y)) == 0  # through the loop centre
+    assert len(ray_hits(mug, [0.074, -0.2, 0.0502], y)) == 2  # through the tube
 
 
 def test_revolved_prism_volume_area_and_centre_against_analytic():
@@ -297,9 +297,9 @@ def test_concave_body_keeps_the_cavity_open(meshes, client):
     body = objects.add_to_world(client, meshes["mug"])
     hit = pybullet.rayTest([0, 0, 0.3], [0, 0, -0.1], physicsClientId=client)[0]
     assert hit[0] == body
-    assert hit[3][2] == pytest.approx(0.003, abs=1e-6)  # the inner bottom, not the rim
-    np.testing.assert_allclose(hit[4], [0, 0, 1], atol=1e-6)
-    through = pybullet.rayTest([0.049, -0.2, 0.055], [0.049, 0.2, 0.055], physicsClientId=client)
+    assert hit[3][2] == pytest.approx(0.004, abs=1e-6)  # the inner bottom, not the rim
+    assert hit[4][2] > 0.99  # the round floor's pole, facing up
+    through = pybullet.rayTest([0.060, -0.2, 0.050], [0.060, 0.2, 0.050], physicsClientId=client)
     assert through[0][0] == -1  # the handle loop is open too
     # contrast: a convex hull shape (vertices without indices) closes the cavity at the rim
     hull = pybullet.createCollisionShape(
@@ -360,8 +360,9 @@ def test_samples_avoid_buried_surfaces(meshes):
     near = cKDTree(handle).query(pos)[0] < 0.015  # the rest is far from the other shell
     assert near.sum() > 1000
     assert (mug.winding_numbers(pos[near] + 1e-5 * nrm[near]) < 0.5).all()
-    # and the reference check does see buried points: the handle's end caps at x = 38.5 mm
-    cap = np.array([[0.0385, 0.002, 0.080], [0.0385, -0.003, 0.030]])
+    # and the reference check does see buried points: the handle's end caps at x = 44 mm
+    # (top, z = 80 mm) and 42 mm (bottom, z = 20 mm)
+    cap = np.array([[0.044, 0.002, 0.083], [0.042, -0.003, 0.017]])
     assert (mug.winding_numbers(cap + np.array([1e-5, 0.0, 0.0])) > 0.5).all()
 
 
@@ -443,3 +444,31 @@ def test_rendered_points_input_errors(meshes):
         surface.rendered_points(meshes["mug"], rng, elevation_deg=(70.0, 20.0))
     with pytest.raises(InputError, match="n_views"):
         surface.rendered_points(meshes["mug"], rng, n_views=0)
+
+
+def test_every_vessel_is_built_around_its_bowl(meshes):
+    # The four objects of Sec. V-A share a round bowl: points of each mesh near the bowl's
+    # equator lie on its sphere (the goblet, mug and teapot are spheres there; the wine
+    # glass below its equator).
+    for name, bowl in objects.BOWLS.items():
+        mesh = meshes[name]
+        pos, nrm = surface.sample_surface(mesh, 20_000, np.random.default_rng(0))
+        rel = pos - [0.0, 0.0, bowl.centre_z]
+        band = (rel[:, 2] < 0.0) & (rel[:, 2] > -0.3 * bowl.radius)
+        band &= np.einsum("ij,ij->i", rel, nrm) > 0  # outer surface, away from handles
+        band &= np.abs(pos[:, 1]) > 0.6 * bowl.radius
+        assert band.sum() > 100
+        np.testing.assert_allclose(np.linalg.norm(rel[band], axis=1), bowl.radius, atol=1.5e-3)
+
+
+def test_bowl_placement_puts_one_bowl_on_another():
+    T = objects.bowl_placement("wine_glass", "mug", roll=0.3)
+    np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+    src, dst = objects.BOWLS["wine_glass"], objects.BOWLS["mug"]
+    np.testing.assert_allclose(T @ [0, 0, src.centre_z, 1], [0, 0, dst.centre_z, 1], atol=1e-12)
+    # a turn about the common axis by the roll, nothing else
+    np.testing.assert_allclose(T[:3, :3] @ [1, 0, 0], [math.cos(0.3), math.sin(0.3), 0])
+    back = objects.bowl_placement("mug", "wine_glass", roll=-0.3)
+    np.testing.assert_allclose(back @ T, np.eye(4), atol=1e-12)
+    with pytest.raises(InputError, match="no known bowl"):
+        objects.bowl_placement("pan", "mug")

@@ -122,6 +122,34 @@ def test_wrenches_match_a_slow_loop():
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
 
 
+def test_per_contact_friction_matches_the_slow_loop_contact_by_contact():
+    rng = np.random.default_rng(3)
+    positions, normals = three_finger_grasp(rng)
+    tangents = random_tangents(rng, normals)
+    mu = rng.uniform(0.1, 1.0, size=len(positions))
+    centre = np.zeros(3)
+    settings = QualitySettings(mu=0.3, n_edges=8)
+    got = grasp_wrenches(positions, normals, centre, 0.07, settings, tangents, friction=mu)
+    for i in range(len(positions)):
+        one = loop_wrenches(positions[i : i + 1], normals[i : i + 1], centre, 0.07, mu[i], 8,
+                            tangents[i : i + 1])  # fmt: skip
+        np.testing.assert_allclose(got[8 * i : 8 * i + 8], one, atol=1e-15)
+    # equal coefficients are the settings' mu; more friction on every contact never hurts
+    same = grasp_wrenches(positions, normals, centre, 0.07, settings, tangents)
+    np.testing.assert_array_equal(
+        grasp_wrenches(positions, normals, centre, 0.07, settings, tangents,
+                       friction=np.full(len(positions), 0.3)),
+        same,
+    )  # fmt: skip
+    low = ferrari_canny(positions, normals, centre, 0.07, settings, tangents, friction=mu)
+    high = ferrari_canny(positions, normals, centre, 0.07, settings, tangents, friction=mu + 0.2)
+    assert high.epsilon >= low.epsilon
+    with pytest.raises(InputError, match=r"shape \(12,\)"):
+        grasp_wrenches(positions, normals, centre, 0.07, settings, friction=mu[:3])
+    with pytest.raises(InputError, match="> 0 and finite"):
+        grasp_wrenches(positions, normals, centre, 0.07, settings, friction=-mu)
+
+
 def test_edges_have_unit_normal_component_and_mu_tangent():
     positions, normals = sphere_contacts(TETRA)
     w = grasp_wrenches(positions, normals, CENTRE, RADIUS, QualitySettings(mu=0.3))

@@ -325,14 +325,14 @@ def test_object_uvs_creases_and_seam(mug):
     assert mesh.uvs.max() <= 1.0 + 1e-12
     mid = scene.crease_edges.mean(axis=1)
     r = np.hypot(mid[:, 0], mid[:, 1])
-    wall = (np.abs(r - 0.04) < 1e-3) & (mid[:, 2] > 0.01) & (mid[:, 2] < 0.095) & (mid[:, 0] < 0.03)
-    assert not wall.any()  # the smooth outer wall has no creases
-    floor = (np.abs(mid[:, 2] - 0.003) < 1e-6) & (np.abs(r - 0.037) < 1e-3)
-    assert floor.sum() >= 96  # the inner floor meets the wall at 90 degrees: a crease circle
+    wall = (mid[:, 2] > 0.01) & (mid[:, 2] < 0.095) & (mid[:, 0] < 0.03)
+    assert not wall.any()  # the smooth belly and upper wall have no creases
+    floor = (mid[:, 2] < 0.05) & (r < 0.041)
+    assert not floor.any()  # the round inner floor meets the inner wall tangentially
     rim = mid[:, 2] > 0.1
-    assert rim.sum() >= 96
-    buried = (mid[:, 0] > 0.037) & (mid[:, 0] < 0.0395) & (np.abs(mid[:, 1]) < 0.006)
-    buried &= (mid[:, 2] > 0.02) & (mid[:, 2] < 0.09)
+    assert rim.sum() >= 96  # the rounded lip meets the inner and outer walls: crease circles
+    buried = (mid[:, 0] > 0.040) & (mid[:, 0] < 0.046) & (np.abs(mid[:, 1]) < 0.008)
+    buried &= (mid[:, 2] > 0.01) & (mid[:, 2] < 0.09)
     assert not buried.any()  # the handle's end caps inside the wall are dropped
 
 
