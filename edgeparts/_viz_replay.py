@@ -279,7 +279,7 @@ def log_part_alignments(
     list of float
         f(p, o) per part (NaN when ``model`` has no grasps).
     """
-    from edgeparts.parts import transferred_grasp_density
+    from edgeparts.parts import dictionary_settings, transferred_grasp_density
     from edgeparts.pose import align
 
     if not isinstance(model, ObjectModel):
@@ -287,13 +287,18 @@ def log_part_alignments(
         raise InputError(msg)
     geometry.check_count(n_samples, "n_samples")
     out = []
+    settings = dictionary_settings(dictionary)
     for k, rp in enumerate(dictionary):
         trace: list[SearchChain] = []
         result = align(
-            rp.part.visual, model.visual, rng=np.random.default_rng([seed, k]), trace=trace
+            rp.part.visual,
+            model.visual,
+            rng=np.random.default_rng([seed, k]),
+            options=settings.alignment,
+            trace=trace,
         )
         h = transferred_grasp_density(
-            rp.part, model.visual, c=dictionary.c, rng=np.random.default_rng([seed, k])
+            rp.part, model.visual, settings=settings, rng=np.random.default_rng([seed, k])
         )
         value = float("nan")
         if model.grasps is not None:

@@ -9,15 +9,22 @@
   checkpointing each finished part, and keeps the k best as a :class:`PartDictionary`.
 - :func:`transfer` builds h_delta of Eq. 12 for a novel object from its visual model alone
   and samples grasps from it.
+
+:class:`TransferSettings` holds how alignments become grasps, shared by ranking and
+transfer: the exponent c, whether the alignments z are drawn from q^c (the paper's Eq. 7
+integral) or taken at the modes of q (its c -> infinity limit, per mode), the kernel the
+Bhattacharyya coefficient of f(p, o) compares densities with, how the parts of a dictionary
+share h_delta (Eq. 12), and the alignment search's options. Its defaults are the paper's.
 """
 
 from __future__ import annotations
 
 import enum
+import json
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,18 +37,22 @@ from edgeparts.density import (
     PoseDensity,
     bhattacharyya,
 )
-from edgeparts.errors import InputError
+from edgeparts.errors import Choice, InputError
 from edgeparts.models import ObjectLibrary, ObjectModel, Part, PartDictionary, RankedPart
 from edgeparts.parallel import ResultStore, run_tasks, task_seeds
 from edgeparts.pose import AlignmentOptions, align, powered_pose_samples
 
 __all__ = [
     "CandidateSpec",
+    "PartWeights",
+    "PoseSource",
     "RankingReport",
     "Rejection",
     "TransferResult",
+    "TransferSettings",
     "TransferredGrasps",
     "cut_part",
+    "dictionary_settings",
     "generality",
     "generate_candidates",
     "part_generality",
@@ -57,6 +68,147 @@ class Rejection(enum.StrEnum):
     NO_GRASPS = "no grasps within the sphere"
     TOO_FEW_POINTS = "too few visual points within the sphere"
     DUPLICATE = "near-duplicate of an earlier candidate"
+
+
+class PoseSource(Choice):
+    """Which alignments z move a part's grasps (Eq. 7 / 12).
+
+    ``SAMPLED`` draws z from q(z)^c around the modes of q (importance sampling of the
+    integral, the paper's estimate); ``MODES`` takes z at the modes of q only, each weighted
+    by q^c: the limit the paper names for a large c ("h_o converges towards the
+    transformation of g_p by arg max q"), kept for every mode, without the blur of the
+    samples around each.
+    """
+
+    SAMPLED = "sampled"
+    MODES = "modes"
+
+    @classmethod
+    def _names(cls) -> tuple[str, str]:
+        return ("pose source", "sources")
+
+
+class PartWeights(Choice):
+    """How the parts of a dictionary share h_delta (Eq. 12).
+
+    ``ABSOLUTE``: each part's alignments keep their absolute weight q_p(z)^c, so a part
+    contributes in proportion to how well it fits (Eq. 12 as written; large parts overlap
+    more and take most of the mass). ``EQUAL``: each part's share is normalised to 1/K.
+    """
+
+    ABSOLUTE = "absolute"
+    EQUAL = "equal"
+
+    @classmethod
+    def _names(cls) -> tuple[str, str]:
+        return ("part weighting", "weightings")
+
+
+def _check_bandwidth(value: object, name: str) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    try:
+        h, sigma = (float(v) for v in value)  # type: ignore[attr-defined]
+    except (TypeError, ValueError) as err:
+        msg = f"Expected {name} as (metres, radians), got {value!r}."
+        raise InputError(msg) from err
+    if not (h > 0 and math.isfinite(h) and 0 < sigma <= math.pi):
+        msg = f"Expected {name} as (metres > 0, radians in (0, pi]), got {value!r}."
+        raise InputError(msg)
+    return (h, sigma)
+
+
+@dataclass(frozen=True)
+class TransferSettings:
+    """How a part's alignments with an object become grasps, for ranking and for transfer.
+
+    The defaults are the paper's (Sec. IV-B, V-A): c = 5, alignments sampled from q^c, the
+    models' own grasp kernels in f(p, o), Eq. 12's absolute weights.
+
+    Attributes
+    ----------
+    c : float
+        Exponent of q in Eq. 7 / 12, > 0.
+    poses : PoseSource or str
+        ``"sampled"`` (the paper) or ``"modes"``; see :class:`PoseSource`.
+    n_poses : int
+        Alignments sampled per part with ``"sampled"``.
+    bandwidth : (metres, radians), optional
+        Kernel with which h_o and g_o are compared in f(p, o) (Eq. 8-10): both densities are
+        refitted with it. None keeps the models' own grasp kernel. A kernel far wider than
+        what decides a grasp's success makes f blind to errors that matter.
+    part_weights : PartWeights or str
+        ``"absolute"`` (Eq. 12) or ``"equal"``; see :class:`PartWeights`.
+    alignment : AlignmentOptions
+        The alignment search (:func:`edgeparts.pose.align`).
+    """
+
+    c: float = 5.0
+    poses: PoseSource = PoseSource.SAMPLED
+    n_poses: int = 64
+    bandwidth: tuple[float, float] | None = None
+    part_weights: PartWeights = PartWeights.ABSOLUTE
+    alignment: AlignmentOptions = field(default_factory=AlignmentOptions)
+
+    def __post_init__(self) -> None:
+        c = self.c
+        if (
+            isinstance(c, bool)
+            or not isinstance(c, int | float)
+            or not (c > 0 and math.isfinite(c))
+        ):
+            msg = f"Expected the exponent c to be a number > 0, got {c!r}."
+            raise InputError(msg)
+        object.__setattr__(self, "c", float(c))
+        object.__setattr__(self, "poses", PoseSource.parse(self.poses))
+        object.__setattr__(self, "part_weights", PartWeights.parse(self.part_weights))
+        n = self.n_poses
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            msg = f"Expected n_poses to be an integer >= 1, got {n!r}."
+            raise InputError(msg)
+        object.__setattr__(
+            self, "bandwidth", _check_bandwidth(self.bandwidth, "the ranking bandwidth")
+        )
+        if not isinstance(self.alignment, AlignmentOptions):
+            msg = (
+                "Expected alignment to be an edgeparts.pose.AlignmentOptions, "
+                f"got {type(self.alignment).__name__}."
+            )
+            raise InputError(msg)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON values (:meth:`from_dict` reads them back)."""
+        return {
+            "c": self.c,
+            "poses": self.poses.value,
+            "n_poses": self.n_poses,
+            "bandwidth": None if self.bandwidth is None else list(self.bandwidth),
+            "part_weights": self.part_weights.value,
+            "alignment": asdict(self.alignment),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any) -> TransferSettings:
+        """Settings from :meth:`as_dict` output; a missing key takes its default."""
+        if not isinstance(data, dict):
+            msg = f"Expected transfer settings as a JSON object, got {type(data).__name__}."
+            raise InputError(msg)
+        known = {"c", "poses", "n_poses", "bandwidth", "part_weights", "alignment"}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            msg = f"Unknown transfer settings {unknown}; known ones are {sorted(known)}."
+            raise InputError(msg)
+        kwargs = dict(data)
+        if "alignment" in kwargs:
+            options = kwargs["alignment"]
+            fields = set(AlignmentOptions.__dataclass_fields__)
+            if not isinstance(options, dict) or not set(options) <= fields:
+                msg = f"Expected alignment options among {sorted(fields)}, got {options!r}."
+                raise InputError(msg)
+            kwargs["alignment"] = AlignmentOptions(**options)
+        if kwargs.get("bandwidth") is not None:
+            kwargs["bandwidth"] = tuple(kwargs["bandwidth"])
+        return cls(**kwargs)
 
 
 @dataclass(frozen=True)
@@ -228,68 +380,82 @@ def _moved_grasps(grasps: PoseDensity, poses: np.ndarray, log_w: np.ndarray):
     return positions.reshape(-1, 3), quats.reshape(-1, 4), weights.reshape(-1)
 
 
+def _alignments(
+    visual_p: OrientedPointDensity,
+    visual: OrientedPointDensity,
+    settings: TransferSettings,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(poses z (J, 4, 4), log weights (J,), modes (k, 4, 4)) of a part's visual density in an
+    object's, as ``settings.poses`` says; the log weights are log q^c (over the proposal for
+    sampled poses), absolute, so they compare across parts (Eq. 12)."""
+    result = align(visual_p, visual, rng=rng, options=settings.alignment)
+    if settings.poses is PoseSource.MODES:
+        return result.poses, settings.c * result.log_q, result.poses
+    poses, log_w = powered_pose_samples(
+        result.scorer, result.poses, c=settings.c, n_samples=settings.n_poses, rng=rng
+    )
+    return poses, log_w, result.poses
+
+
+def _grasp_density(template: PoseDensity, bandwidth: tuple[float, float] | None) -> PoseDensity:
+    """An unfitted density with ``template``'s kernel, at ``bandwidth`` if given."""
+    params = template.get_params()
+    h, sigma = bandwidth or (params["position_bandwidth"], params["orientation_bandwidth"])
+    return PoseDensity(h, sigma, kernel=params["kernel"], cutoff=params["cutoff"])
+
+
 def transferred_grasp_density(
     part: Part,
     visual: OrientedPointDensity,
     *,
-    c: float = 5.0,
     rng: np.random.Generator,
-    n_poses: int = 64,
-    options: AlignmentOptions | None = None,
+    settings: TransferSettings | None = None,
 ) -> TransferResult:
     """h_o of Eq. 7: the part's grasps under every alignment z, weighted by q(z)^c.
 
-    ``h_o(x) = (1/C) integral g_p(x - z) q(z)^c dz`` is estimated by importance sampling
-    ``n_poses`` alignments z around the modes of q (:func:`edgeparts.pose.align`,
-    :func:`edgeparts.pose.powered_pose_samples`); h_o is the mixture of g_p moved by each z,
-    weighted by q(z)^c over the proposal, normalised (C).
+    ``h_o(x) = (1/C) integral g_p(x - z) q(z)^c dz``. With ``settings.poses = "sampled"``
+    (the paper) the integral is estimated by importance sampling ``settings.n_poses``
+    alignments z around the modes of q (:func:`edgeparts.pose.align`,
+    :func:`edgeparts.pose.powered_pose_samples`); with ``"modes"`` z runs over the modes
+    themselves. h_o is the mixture of g_p moved by each z, weighted by q(z)^c (over the
+    proposal), normalised (C), with g_p's kernel or ``settings.bandwidth``.
 
     Parameters
     ----------
     part : Part
     visual : OrientedPointDensity
         v_o of the object the grasps are transferred to, in its frame.
-    c : float
-        Exponent (the paper's default 5).
     rng : numpy.random.Generator
-    n_poses : int
-        Sampled alignments J.
-    options : AlignmentOptions, optional
+    settings : TransferSettings, optional
+        Default: the paper's (c = 5, sampled alignments).
 
     Returns
     -------
     TransferResult
     """
-    result = align(part.visual, visual, rng=rng, options=options)
-    poses, log_w = powered_pose_samples(
-        result.scorer, result.poses, c=c, n_samples=n_poses, rng=rng
-    )
+    settings = settings or TransferSettings()
+    poses, log_w, modes = _alignments(part.visual, visual, settings, rng)
     if not np.isfinite(log_w).any():
-        return TransferResult(None, poses, log_w, result.poses)
+        return TransferResult(None, poses, log_w, modes)
     p, q, w = _moved_grasps(part.grasps, poses, log_w)
-    params = part.grasps.get_params()
-    density = PoseDensity(
-        params["position_bandwidth"],
-        params["orientation_bandwidth"],
-        kernel=params["kernel"],
-        cutoff=params["cutoff"],
-    ).fit(p, q, w)
-    return TransferResult(density, poses, log_w, result.poses)
+    density = _grasp_density(part.grasps, settings.bandwidth).fit(p, q, w)
+    return TransferResult(density, poses, log_w, modes)
 
 
 def generality(
     part: Part,
     model: ObjectModel,
     *,
-    c: float = 5.0,
-    n_samples: int = 4000,
     rng: np.random.Generator,
-    options: AlignmentOptions | None = None,
+    settings: TransferSettings | None = None,
+    n_samples: int = 4000,
 ) -> BhattacharyyaEstimate:
     """f(p, o) of Eq. 8-10: how well the part predicts the object's grasps.
 
     The Bhattacharyya coefficient of h_o (Eq. 7) and g_o, by Monte Carlo with ``n_samples``
-    draws from g_o (Eq. 10); 0 with zero error if the part overlaps nothing of the object.
+    draws from g_o (Eq. 10), both with ``settings.bandwidth`` if it is set (else their own
+    kernels); 0 with zero error if the part overlaps nothing of the object.
 
     Returns
     -------
@@ -298,20 +464,23 @@ def generality(
     if model.grasps is None:
         msg = f"Object {model.name!r} has no successful grasps; f(p, o) needs g_o."
         raise InputError(msg)
-    h = transferred_grasp_density(part, model.visual, c=c, rng=rng, options=options).density
+    settings = settings or TransferSettings()
+    h = transferred_grasp_density(part, model.visual, rng=rng, settings=settings).density
     if h is None:
         return BhattacharyyaEstimate(0.0, 0.0, n_samples)
-    return bhattacharyya(h, model.grasps, n_samples=n_samples, rng=rng)
+    g = model.grasps
+    if settings.bandwidth is not None:
+        g = _grasp_density(g, settings.bandwidth).fit(g.positions_, g.quaternions_, g.weights_)
+    return bhattacharyya(h, g, n_samples=n_samples, rng=rng)
 
 
 def part_generality(
     part: Part,
     library: ObjectLibrary,
     *,
-    c: float = 5.0,
-    n_samples: int = 4000,
     rng: np.random.Generator,
-    options: AlignmentOptions | None = None,
+    settings: TransferSettings | None = None,
+    n_samples: int = 4000,
 ) -> tuple[float, float, dict[str, tuple[float, float]]]:
     """m(p, L) of Eq. 11: the mean of f(p, o) over L minus the part's source object.
 
@@ -329,7 +498,7 @@ def part_generality(
         raise InputError(msg)
     per: dict[str, tuple[float, float]] = {}
     for m in others:
-        est = generality(part, m, c=c, n_samples=n_samples, rng=rng, options=options)
+        est = generality(part, m, settings=settings, n_samples=n_samples, rng=rng)
         per[m.name] = (est.coefficient, est.stderr)
     values = np.array([v for v, _ in per.values()])
     errors = np.array([e for _, e in per.values()])
@@ -341,7 +510,7 @@ def part_generality(
 
 @dataclass(frozen=True)
 class _RankSettings:
-    c: float
+    transfer: TransferSettings
     n_samples: int
     min_points: int
 
@@ -352,7 +521,7 @@ def _rank_task(shared: tuple[ObjectLibrary, _RankSettings], spec: CandidateSpec,
     rng = np.random.default_rng(seed)
     part = _spec_part(library, spec, settings.min_points)
     value, err, per = part_generality(
-        part, library, c=settings.c, n_samples=settings.n_samples, rng=rng
+        part, library, settings=settings.transfer, n_samples=settings.n_samples, rng=rng
     )
     return {"generality": value, "stderr": err, "per_object": per}
 
@@ -395,7 +564,7 @@ def rank_parts(
     *,
     n_parts: int = 100,
     keep: int = 10,
-    c: float = 5.0,
+    settings: TransferSettings | None = None,
     seed: int = 0,
     n_samples: int = 4000,
     min_points: int = 20,
@@ -421,8 +590,10 @@ def rank_parts(
         P candidates (default 100, as in the paper).
     keep : int
         k parts in the dictionary.
-    c : float
-        Exponent of Eq. 7 (default 5).
+    settings : TransferSettings, optional
+        How f(p, o) aligns parts and compares densities (default: the paper's, c = 5);
+        stored in the dictionary's ``params["transfer"]``, so that :func:`transfer` uses the
+        same.
     seed : int
     n_samples : int
         Monte Carlo samples of each Bhattacharyya coefficient (Eq. 10).
@@ -450,20 +621,24 @@ def rank_parts(
     if isinstance(keep, bool) or not isinstance(keep, int) or not 1 <= keep <= n_parts:
         msg = f"Expected keep to be an integer in [1, {n_parts}], got {keep!r}."
         raise InputError(msg)
-    if not (isinstance(c, int | float) and c > 0 and math.isfinite(c)):
-        msg = f"Expected the exponent c to be a number > 0, got {c!r}."
+    settings = settings or TransferSettings()
+    if not isinstance(settings, TransferSettings):
+        msg = f"Expected settings to be a TransferSettings, got {type(settings).__name__}."
         raise InputError(msg)
     seeds = task_seeds(seed, n_parts + 1)
     specs, rejected = generate_candidates(
         library, n_parts, rng=np.random.default_rng(seeds[-1]), min_points=min_points, dedupe=dedupe
     )
-    settings = _RankSettings(c=float(c), n_samples=int(n_samples), min_points=int(min_points))
+    task_settings = _RankSettings(
+        transfer=settings, n_samples=int(n_samples), min_points=int(min_points)
+    )
     key = {
         "library": [m.name for m in library],
         "library_points": [m.n_points for m in library],
         "library_grasps": [m.n_grasps for m in library],
         "n_parts": n_parts,
-        "c": float(c),
+        "c": settings.c,
+        "transfer": settings.as_dict(),
         "seed": int(seed),
         "n_samples": int(n_samples),
         "min_points": int(min_points),
@@ -500,7 +675,7 @@ def rank_parts(
     results = run_tasks(
         _rank_task,
         specs,
-        shared=(library, settings),
+        shared=(library, task_settings),
         seeds=seeds[:n_parts],
         workers=workers,
         scheduler=scheduler,
@@ -522,7 +697,7 @@ def rank_parts(
     ranked.sort(key=lambda rp: (-rp.generality, rp.index))
     dictionary = PartDictionary(
         parts=ranked[:keep],
-        c=float(c),
+        c=settings.c,
         params={**key, "keep": keep, "rejections": {r.value: n for r, n in rejected.items()}},
     )
     return dictionary, RankingReport(ranked=ranked, rejections=rejected, resumed=len(done))
@@ -563,21 +738,30 @@ class TransferredGrasps:
     alignments: tuple[np.ndarray, ...] = ()
 
 
+def dictionary_settings(dictionary: PartDictionary) -> TransferSettings:
+    """The transfer settings a dictionary was ranked with (``params["transfer"]``), or the
+    paper's with its c for a dictionary that does not record them."""
+    stored = dictionary.params.get("transfer")
+    if stored is None:
+        return TransferSettings(c=dictionary.c)
+    return TransferSettings.from_dict(json.loads(json.dumps(stored)))
+
+
 def transfer(
     dictionary: PartDictionary,
     visual: OrientedPointDensity,
     *,
     n_grasps: int = 100,
     rng: np.random.Generator,
-    n_poses: int = 64,
-    options: AlignmentOptions | None = None,
+    settings: TransferSettings | None = None,
     sample_bandwidth: tuple[float, float] | None = None,
 ) -> TransferredGrasps:
     """Grasps for a novel object from its visual model alone (Eq. 12).
 
-    ``h_delta(x) = (1/C) integral sum_{p in K} g_p(x - z) q_p(z)^c dz``: each part's
-    alignments are weighted by their absolute q_p(z)^c, so parts that resemble the object
-    contribute more, each where it fits.
+    ``h_delta(x) = (1/C) integral sum_{p in K} g_p(x - z) q_p(z)^c dz``: with
+    ``part_weights = "absolute"`` each part's alignments keep their absolute q_p(z)^c, so
+    parts that resemble the object contribute more, each where it fits (Eq. 12); with
+    ``"equal"`` each part's share is 1/K.
 
     Parameters
     ----------
@@ -586,9 +770,9 @@ def transfer(
         v_delta, in the novel object's frame; same symmetry as the parts' visual densities.
     n_grasps : int
     rng : numpy.random.Generator
-    n_poses : int
-        Sampled alignments per part.
-    options : AlignmentOptions, optional
+    settings : TransferSettings, optional
+        Default: those the dictionary was ranked with (:func:`dictionary_settings`). h_delta
+        keeps the parts' own grasp kernels whatever ``settings.bandwidth``.
     sample_bandwidth : (metres, radians), optional
         Draw the grasps from h_delta's kernels with this bandwidth instead of the parts'
         (h_delta itself, its ``log_density`` and ``density``, keep the parts' kernels). A
@@ -603,20 +787,19 @@ def transfer(
     if isinstance(n_grasps, bool) or not isinstance(n_grasps, int) or n_grasps < 1:
         msg = f"Expected the number of grasps to be an integer >= 1, got {n_grasps!r}."
         raise InputError(msg)
+    settings = settings or dictionary_settings(dictionary)
+    sample_bandwidth = _check_bandwidth(sample_bandwidth, "the sample bandwidth")
     positions, quats, weights, owner, log_mass = [], [], [], [], []
     modes: list[np.ndarray] = []
     for k, rp in enumerate(dictionary.parts):
-        res = align(rp.part.visual, visual, rng=rng, options=options)
-        modes.append(res.poses)
-        poses, log_w = powered_pose_samples(
-            res.scorer, res.poses, c=dictionary.c, n_samples=n_poses, rng=rng
-        )
+        poses, log_w, found = _alignments(rp.part.visual, visual, settings, rng)
+        modes.append(found)
         finite = np.isfinite(log_w)
         if not finite.any():
             log_mass.append(-np.inf)
             continue
         top = log_w[finite].max()
-        log_mass.append(top + math.log(np.exp(log_w[finite] - top).sum() / n_poses))
+        log_mass.append(top + math.log(np.exp(log_w[finite] - top).sum() / len(log_w)))
         p, q, w = _moved_grasps(rp.part.grasps, poses, log_w)
         positions.append(p)
         quats.append(q)
@@ -626,18 +809,21 @@ def transfer(
     if not np.isfinite(masses).any():
         msg = "No part of the dictionary overlaps the object's visual model; no grasps to transfer."
         raise InputError(msg)
-    share = np.exp(masses - masses[np.isfinite(masses)].max())
+    if settings.part_weights is PartWeights.EQUAL:
+        share = np.where(np.isfinite(masses), 1.0, 0.0)
+    else:
+        share = np.exp(masses - masses[np.isfinite(masses)].max())
     share /= share.sum()
     live = [k for k in range(len(masses)) if np.isfinite(masses[k])]
     w_all = np.concatenate([weights[i] * share[k] for i, k in enumerate(live)])
-    params = dictionary.parts[0].part.grasps.get_params()
-    density = PoseDensity(
-        params["position_bandwidth"], params["orientation_bandwidth"], kernel=params["kernel"]
-    ).fit(np.concatenate(positions), np.concatenate(quats), w_all)
+    template = dictionary.parts[0].part.grasps
+    density = _grasp_density(template, None).fit(
+        np.concatenate(positions), np.concatenate(quats), w_all
+    )
     owners = np.concatenate(owner)
     sampler = density
     if sample_bandwidth is not None:
-        sampler = PoseDensity(*sample_bandwidth, kernel=params["kernel"]).fit(
+        sampler = _grasp_density(template, sample_bandwidth).fit(
             density.positions_, density.quaternions_, density.weights_
         )
     sp, sq, kernel = sampler.sample_with_kernels(n_grasps, rng=rng)

@@ -221,6 +221,14 @@ class AlignmentOptions:
         Model points used to rank the raw hypotheses.
     coarse_shortlist : int
         Hypotheses (best by q) whose explained fractions are computed before refinement.
+    max_tilt : float or None, radians
+        A prior that model and scene frames share their z axis (objects resting upright, as
+        in the simulated experiment): a refined pose that turns the model's z axis more
+        than this from the scene's is returned only with evidence, a log q at least
+        ``tilt_evidence`` above every pose within the limit (or if no pose is within it).
+        None (default): no prior, every orientation is equally likely.
+    tilt_evidence : float
+        See ``max_tilt``; natural-log units of q.
     """
 
     n_samples: int = 1000
@@ -233,6 +241,22 @@ class AlignmentOptions:
     n_modes: int = 6
     coarse_points: int = 150
     coarse_shortlist: int = 300
+    max_tilt: float | None = None
+    tilt_evidence: float = 1.0
+
+    def __post_init__(self) -> None:
+        tilt = self.max_tilt
+        if tilt is not None and not (isinstance(tilt, int | float) and 0 <= tilt <= math.pi):
+            msg = f"Expected max_tilt in [0, pi] radians or None, got {tilt!r}."
+            raise InputError(msg)
+        if not (isinstance(self.tilt_evidence, int | float) and self.tilt_evidence >= 0):
+            msg = f"Expected tilt_evidence >= 0 (log q), got {self.tilt_evidence!r}."
+            raise InputError(msg)
+        for name in ("n_samples", "n_references", "votes_kept", "n_refine", "n_modes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                msg = f"Expected AlignmentOptions.{name} to be an integer >= 1, got {value!r}."
+                raise InputError(msg)
 
 
 @dataclass(frozen=True, eq=False)
@@ -730,6 +754,8 @@ def align(
     scene_diameter = 2.0 * float(np.max(np.linalg.norm(sp - sp.mean(0), axis=1)))
     by_support = view is not None or diameter >= 0.5 * scene_diameter
     order = np.lexsort((-log_q, -explained)) if by_support else np.lexsort((-explained, -log_q))
+    if opts.max_tilt is not None:
+        order = order[_plausible_tilts(refined, log_q, opts.max_tilt, opts.tilt_evidence)[order]]
     keep = _distinct(refined, order, step / 2.0, math.radians(4.0), opts.n_modes)
     if trace is not None and chains is not None:
         trace.extend(
@@ -751,6 +777,20 @@ def align(
         n_hypotheses=len(hypotheses),
         scorer=scorer,
     )
+
+
+def _plausible_tilts(
+    poses: np.ndarray, log_q: np.ndarray, max_tilt: float, evidence: float
+) -> np.ndarray:
+    """Mask (k,) of the poses allowed by the upright prior of ``AlignmentOptions.max_tilt``:
+    those turning z by at most ``max_tilt``, and the others whose log q beats every such
+    pose by ``evidence``; all of them if none is within the limit."""
+    tilt = np.arccos(np.clip(poses[:, 2, 2], -1.0, 1.0))
+    upright = tilt <= max_tilt
+    if not upright.any():
+        return np.ones(len(poses), dtype=bool)
+    best = float(np.max(log_q[upright]))
+    return upright | (log_q >= best + evidence)
 
 
 def powered_pose_samples(

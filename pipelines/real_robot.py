@@ -44,6 +44,7 @@ from edgeparts.parallel import run_tasks
 from edgeparts.parts import (
     CandidateSpec,
     Rejection,
+    TransferSettings,
     cut_part,
     generate_candidates,
     part_generality,
@@ -279,7 +280,11 @@ def _score_task(
         msg = f"Candidate {spec} no longer cuts a valid part ({part.value})."
         raise InputError(msg)
     value, err, _ = part_generality(
-        part, library, c=settings.c, n_samples=settings.n_samples, rng=np.random.default_rng(seed)
+        part,
+        library,
+        settings=TransferSettings(c=settings.c),
+        n_samples=settings.n_samples,
+        rng=np.random.default_rng(seed),
     )
     return value, err
 

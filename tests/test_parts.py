@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from edgeparts import testbed
+from edgeparts import geometry, testbed
 from edgeparts.density import OrientedPointDensity, PoseDensity, bhattacharyya
 from edgeparts.errors import InputError
 from edgeparts.models import ObjectLibrary, ObjectModel
 from edgeparts.parts import (
     Rejection,
+    TransferSettings,
     cut_part,
+    dictionary_settings,
     generality,
     generate_candidates,
     part_generality,
@@ -103,16 +107,20 @@ def test_whole_asymmetric_object_predicts_itself():
         PoseDensity(0.005, 0.3).fit(gp, gq),
     )
     part = cut_part(model, np.zeros(3), 1.0)
-    est = generality(part, model, c=5.0, rng=np.random.default_rng(5), n_samples=4000)
+    est = generality(part, model, rng=np.random.default_rng(5), n_samples=4000)
     assert est.coefficient >= 0.9
     assert est.stderr < 0.02
     # h_o converges: four times the alignments give the same f within Monte Carlo noise
     # (the windowed target of powered_pose_samples; without it f drifted down with J).
-    many = transferred_grasp_density(part, model.visual, rng=np.random.default_rng(6), n_poses=256)
+    many = transferred_grasp_density(
+        part, model.visual, rng=np.random.default_rng(6), settings=TransferSettings(n_poses=256)
+    )
     f_many = bhattacharyya(many.density, model.grasps, n_samples=4000, rng=np.random.default_rng(7))
     assert abs(f_many.coefficient - est.coefficient) < 0.05
     # A smaller c weights worse alignments more: h_o blurs and f drops.
-    low = generality(part, model, c=1.0, rng=np.random.default_rng(5), n_samples=4000)
+    low = generality(
+        part, model, settings=TransferSettings(c=1.0), rng=np.random.default_rng(5), n_samples=4000
+    )
     assert low.coefficient < est.coefficient - 0.2
 
 
@@ -277,7 +285,7 @@ def test_bad_libraries_and_parameters_raise(library):
     with pytest.raises(InputError, match="keep"):
         rank_parts(library, n_parts=2, keep=5, progress=None)
     with pytest.raises(InputError, match="exponent c"):
-        rank_parts(library, n_parts=2, keep=1, c=0.0, progress=None)
+        TransferSettings(c=0.0)
     with pytest.raises(InputError, match="number of grasps"):
         transfer(
             ranking_stub(library), library["box"].visual, n_grasps=0, rng=np.random.default_rng(0)
@@ -298,3 +306,93 @@ def test_ranking_on_a_local_process_pool_matches_one_process(library):
     pooled, _ = rank_parts(small, workers=2, **kwargs)
     assert [rp.index for rp in pooled.parts] == [rp.index for rp in serial.parts]
     assert [rp.generality for rp in pooled.parts] == [rp.generality for rp in serial.parts]
+
+
+def test_transfer_settings_validate_and_round_trip():
+    from edgeparts.parts import PartWeights, PoseSource
+    from edgeparts.pose import AlignmentOptions
+
+    default = TransferSettings()
+    assert default.c == 5.0
+    assert default.poses is PoseSource.SAMPLED
+    assert default.part_weights is PartWeights.ABSOLUTE
+    custom = TransferSettings(
+        c=20,
+        poses="modes",
+        n_poses=32,
+        bandwidth=(0.002, 0.05),
+        part_weights="equal",
+        alignment=AlignmentOptions(n_modes=24, n_refine=32, max_tilt=0.5),
+    )
+    assert custom.poses is PoseSource.MODES
+    back = TransferSettings.from_dict(json.loads(json.dumps(custom.as_dict())))
+    assert back == custom
+    assert TransferSettings.from_dict({}) == default
+    for bad, match in [
+        ({"c": 0}, "exponent c"),
+        ({"c": float("nan")}, "exponent c"),
+        ({"poses": "median"}, "pose source"),
+        ({"part_weights": "big"}, "part weighting"),
+        ({"n_poses": 0}, "n_poses"),
+        ({"bandwidth": (0.0, 0.1)}, "ranking bandwidth"),
+    ]:
+        with pytest.raises(InputError, match=match):
+            TransferSettings(**bad)
+    with pytest.raises(InputError, match="Unknown transfer settings"):
+        TransferSettings.from_dict({"sigma": 1})
+
+
+def test_modes_take_the_alignments_at_the_modes_without_blur(library):
+    part = cut_part(library["cylinder"], handle_point("cylinder"), 0.05)
+    visual = library["box"].visual
+    settings = TransferSettings(poses="modes")
+    result = transferred_grasp_density(
+        part, visual, rng=np.random.default_rng(6), settings=settings
+    )
+    found = align(part.visual, visual, rng=np.random.default_rng(6))
+    np.testing.assert_array_equal(result.poses, found.poses)
+    np.testing.assert_allclose(result.log_weights, 5.0 * found.log_q)
+    # h_o is g_p moved by the modes: its kernels are the part's, moved, weighted by q^c.
+    assert result.density.n_kernels_ <= len(found.poses) * part.n_grasps
+    w = np.exp(5.0 * (found.log_q - found.log_q.max()))
+    best = int(np.argmax(w))
+    moved = part.grasps.positions_ @ found.poses[best, :3, :3].T + found.poses[best, :3, 3]
+    d = np.linalg.norm(result.density.positions_[:, None] - moved[None], axis=2).min(axis=0)
+    np.testing.assert_allclose(d, 0.0, atol=1e-12)
+    # f with the paper's sampled alignments and with the modes agree on a good part
+    f_modes = generality(part, library["box"], rng=np.random.default_rng(3), settings=settings)
+    f_paper = generality(part, library["box"], rng=np.random.default_rng(3))
+    assert abs(f_modes.coefficient - f_paper.coefficient) < 0.25
+
+
+def test_a_narrow_ranking_kernel_sees_what_the_broad_one_forgives(library):
+    # f of the object's own grasps against themselves rotated by 5 deg: the broad (5 mm,
+    # 0.3 rad) kernel barely notices, a (2 mm, 0.03 rad) kernel does (NOTES: 0.99 vs 0.34).
+    model = library["box"]
+    g = model.grasps
+    turn = geometry.matrix_from_rotvec(np.array([0.0, 0.0, np.radians(5.0)]))
+    rot = geometry.quaternion_multiply(geometry.quaternion_from_matrix(turn[None]), g.quaternions_)
+    values = []
+    for bw in (None, (0.002, 0.03)):
+        h = PoseDensity(*(bw or (g.position_bandwidth, g.orientation_bandwidth))).fit(
+            g.positions_, rot
+        )
+        ref = g if bw is None else PoseDensity(*bw).fit(g.positions_, g.quaternions_)
+        values.append(bhattacharyya(h, ref, n_samples=3000, rng=np.random.default_rng(1))[0])
+    assert values[0] > 0.9
+    assert values[1] < 0.6
+
+
+def test_equal_part_weights_give_every_part_its_share(ranking):
+    dictionary, _ = ranking
+    p, n = testbed.handled_object("cone", 1200, np.random.default_rng(12))
+    visual = OrientedPointDensity(*VISUAL, symmetry="directed").fit(p, n)
+    settings = TransferSettings(part_weights="equal")
+    got = transfer(
+        dictionary, visual, n_grasps=600, rng=np.random.default_rng(5), settings=settings
+    )
+    np.testing.assert_allclose(got.part_weights, 1.0 / 3.0)
+    counts = np.bincount(got.part, minlength=3) / 600
+    assert np.all(np.abs(counts - 1.0 / 3.0) < 0.08)  # three binomials of 600 at p = 1/3
+    # the dictionary remembers the settings it was ranked with
+    assert dictionary_settings(dictionary) == TransferSettings()

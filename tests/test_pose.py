@@ -10,7 +10,7 @@ import pytest
 from edgeparts import geometry, ppf
 from edgeparts.density import OrientedPointDensity
 from edgeparts.errors import InputError
-from edgeparts.pose import PoseScorer, align, powered_pose_samples
+from edgeparts.pose import AlignmentOptions, PoseScorer, align, powered_pose_samples
 from edgeparts.synthetic import perturb, sample_bracket, sample_mug
 
 
@@ -218,3 +218,52 @@ def test_a_partial_view_with_its_viewpoint_recovers_the_mug():
     assert np.all(np.diff(result.support) <= 0)  # with a viewpoint: ranked by support
     with pytest.raises(InputError, match="viewpoint"):
         align(model, observed, rng=align_rng, viewpoint=[np.nan, 0.0, 0.0])
+
+
+def sphere_points(n: int, rng, radius: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return radius * d, d
+
+
+def test_the_upright_prior_keeps_a_cap_of_a_sphere_upright():
+    # The bottom cap of a sphere fits the sphere anywhere: q alone cannot tell upright from
+    # upside down. With max_tilt, every returned mode keeps the cap's z axis within it.
+    rng = np.random.default_rng(0)
+    p, n = sphere_points(3000, rng)
+    cap = p[:, 2] < -0.03
+    model = OrientedPointDensity(0.003, 0.2).fit(p[cap], n[cap])
+    scene = OrientedPointDensity(0.003, 0.2).fit(*sphere_points(3000, rng))
+    options = AlignmentOptions(n_modes=12, n_refine=24)
+    free = align(model, scene, rng=np.random.default_rng(1), options=options)
+    tilt = np.degrees(np.arccos(np.clip(free.poses[:, 2, 2], -1, 1)))
+    assert tilt.max() > 60  # without the prior the cap also lands far from upright
+    upright = AlignmentOptions(n_modes=12, n_refine=24, max_tilt=math.radians(30))
+    kept = align(model, scene, rng=np.random.default_rng(1), options=upright)
+    tilt = np.degrees(np.arccos(np.clip(kept.poses[:, 2, 2], -1, 1)))
+    assert len(kept.poses) >= 1
+    assert tilt.max() <= 30.0 + 1e-9
+    # and the best one still fits: on the sphere within its kernel
+    best = kept.best_pose
+    moved = p[cap] @ best[:3, :3].T + best[:3, 3]
+    assert np.median(np.abs(np.linalg.norm(moved, axis=1) - 0.05)) < 0.002
+
+
+def test_the_upright_prior_yields_to_evidence():
+    # A bottom cap in a scene that holds only a top cap: its one good fit is upside down,
+    # and the prior does not hide it (its q beats every upright pose by far).
+    rng = np.random.default_rng(2)
+    p, n = sphere_points(3000, rng)
+    cap = p[:, 2] < -0.03
+    model = OrientedPointDensity(0.003, 0.2).fit(p[cap], n[cap])
+    q, m = sphere_points(3000, rng)
+    scene = OrientedPointDensity(0.003, 0.2).fit(q[q[:, 2] > 0.03], m[q[:, 2] > 0.03])
+    options = AlignmentOptions(max_tilt=math.radians(30))
+    result = align(model, scene, rng=np.random.default_rng(3), options=options)
+    assert result.best_pose[2, 2] < -0.95  # upside down
+    moved = p[cap] @ result.best_pose[:3, :3].T + result.best_pose[:3, 3]
+    assert np.median(np.abs(np.linalg.norm(moved, axis=1) - 0.05)) < 0.002
+    with pytest.raises(InputError, match="max_tilt"):
+        AlignmentOptions(max_tilt=4.0)
+    with pytest.raises(InputError, match="n_modes"):
+        AlignmentOptions(n_modes=0)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from edgeparts import io, viz
 from edgeparts.errors import EdgepartsError, InputError
-from edgeparts.parts import rank_parts
+from edgeparts.parts import TransferSettings, rank_parts
 
 NAME = "learn"
 HELP = "learn a part dictionary from object models"
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             library,
             n_parts=args.parts,
             keep=args.keep,
-            c=args.c,
+            settings=TransferSettings(c=args.c),
             seed=args.seed,
             n_samples=args.samples,
             min_points=args.min_points,
