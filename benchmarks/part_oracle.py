@@ -5,8 +5,8 @@ generality m(p, L). This diagnostic asks what the other 99 would have done: on a
 ``edgeparts experiment paper-sim`` run, for one held-out object, it reads the fold's ranked
 candidates back from the run's checkpoint (nothing is re-ranked), builds a one-part
 dictionary of each, transfers grasps to the held-out object from its visual model (Eq. 12,
-with the run's c and sampling kernel), executes ``--grasps`` of them and scores them as the
-experiment does (the run's friction and threshold).
+with the configuration's settings and sampling kernel), executes ``--grasps`` of them and
+scores them as the experiment does (the run's friction and threshold).
 
 It prints one row per candidate (by rank) and a summary: the planner's rate (Table II),
 the rate of the part the experiment chose, the best and median candidate rates and the
@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io as io_text
-import json
 import sys
 import time
 from collections.abc import Sequence
@@ -38,23 +37,15 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from edgeparts import geometry, io
+from edgeparts.errors import EdgepartsError
 from edgeparts.io.files import write_text_atomic
 from edgeparts.models import ObjectLibrary, PartDictionary
 from edgeparts.parts import rank_parts, transfer
+from edgeparts.sim.experiment import load_run
 from edgeparts.sim.objects import OBJECTS
-from edgeparts.sim.simulate import SimSettings, execute_poses
+from edgeparts.sim.simulate import execute_poses
 
 COLUMNS = ("rank", "index", "source", "radius_mm", "n_grasps", "generality", "success", "rate")
-
-
-def _config(run: Path) -> dict:
-    path = run / "experiment.json"
-    if not path.is_file():
-        sys.exit(f"{run}: no experiment.json; give the folder of a finished paper-sim run.")
-    stored = json.loads(path.read_text(encoding="utf-8"))
-    if stored.get("schema") != "edgeparts.experiment.paper-sim":
-        sys.exit(f"{path}: not a paper-sim result (schema {stored.get('schema')!r}).")
-    return stored
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -65,46 +56,53 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("run", type=Path, help="folder of a finished experiment paper-sim")
     parser.add_argument("--held-out", required=True, choices=sorted(OBJECTS), help="the fold")
+    parser.add_argument("--config", help="the run's configuration (default: its main one)")
     parser.add_argument("--grasps", type=int, default=200, help="grasps per candidate (200)")
     parser.add_argument("--workers", type=int, default=1, help="processes executing grasps (1)")
     parser.add_argument("--csv", type=Path, help="also write the rows to this CSV file")
     args = parser.parse_args(argv)
     if args.grasps < 1:
         parser.error(f"--grasps must be >= 1, got {args.grasps}")
-    stored = _config(args.run)
-    cfg = stored["config"]
+    try:
+        config, stored = load_run(args.run)
+    except EdgepartsError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    configs = {tc.name: tc for tc in config.configs}
+    tc = configs.get(args.config or config.main.name)
+    if tc is None:
+        parser.error(f"--config {args.config} is not one of the run's {sorted(configs)}")
     name = args.held_out
-    if name not in cfg["objects"]:
-        parser.error(f"--held-out {name} is not one of the run's objects {cfg['objects']}")
-    models = {o: io.load_model(args.run / "models" / f"{o}.npz") for o in cfg["objects"]}
-    library = ObjectLibrary([models[o] for o in cfg["objects"] if o != name])
+    if name not in config.objects:
+        parser.error(f"--held-out {name} is not one of the run's objects {config.objects}")
+    models = {o: io.load_model(args.run / "models" / f"{o}.npz") for o in config.objects}
+    library = ObjectLibrary([models[o] for o in config.objects if o != name])
     started = time.perf_counter()
     _, report = rank_parts(
         library,
-        n_parts=cfg["n_parts"],
+        n_parts=config.n_parts,
         keep=1,
-        c=cfg["c"],
+        settings=tc.settings,
         seed=stored["seeds"][name]["parts"],
-        n_samples=cfg["bc_samples"],
-        checkpoint=args.run / "checkpoints" / f"parts-without-{name}",
+        n_samples=config.bc_samples,
+        checkpoint=args.run / "checkpoints" / tc.name / f"parts-without-{name}",
         progress=None,
     )
-    if report.resumed < cfg["n_parts"]:
-        print(f"ranked {cfg['n_parts'] - report.resumed} candidates missing from the checkpoint")
-    mesh = OBJECTS[name](segments=cfg["segments"])
-    settings = SimSettings(**cfg["sim"])
-    position_bw, orientation_bw = (float(b) for b in cfg["sample_bandwidth"])
+    if report.resumed < config.n_parts:
+        print(f"ranked {config.n_parts - report.resumed} candidates missing from the checkpoint")
+    mesh = OBJECTS[name](segments=config.segments)
     rows: list[dict[str, Any]] = []
     for rank, rp in enumerate(report.ranked, start=1):
         got = transfer(
-            PartDictionary([rp], c=cfg["c"]),
+            PartDictionary([rp], c=tc.settings.c),
             models[name].visual,
             n_grasps=args.grasps,
             rng=np.random.default_rng(1000 + rp.index),
-            sample_bandwidth=(position_bw, orientation_bw),
+            settings=tc.settings,
+            sample_bandwidth=tc.sample_bandwidth,
         )
         poses = geometry.transform_from_pq(got.positions, got.quaternions)
-        batch = execute_poses(mesh, poses, settings=settings, workers=args.workers, progress=None)
+        batch = execute_poses(mesh, poses, settings=config.sim, workers=args.workers, progress=None)
         ok = int(batch.success.sum())
         rows.append(
             {

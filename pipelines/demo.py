@@ -495,10 +495,12 @@ def _demo_simulation(output: Path, seed: int, report: DemoReport) -> None:
         f"3 objects, 800 surface-normal grasps each, 10 parts per fold, 300 transferred "
         f"grasps executed per object, mu {config.sim.mu:g}, in {time.perf_counter() - start:.0f} s",
     )
+    main = config.main.name
     for row in result["table3"]:
+        got = row[main]
         report.add(
-            f"{row['object']}: planner -> transfer",
-            f"{100 * row['planner']:.1f}% -> {100 * row['transfer']:.1f}% ({row['ratio']:.2f}x)",
+            f"{row['object']}: planner -> transfer ({main})",
+            f"{100 * row['planner']:.1f}% -> {100 * got['transfer']:.1f}% ({got['ratio']:.2f}x)",
         )
-    for name in ("table1.md", "table2.md", "table3.md", "table3.png", "experiment.json"):
+    for name in (f"table1_{main}.md", "table2.md", "table3.md", "table3.png", "experiment.json"):
         report.files.append(output / name)

@@ -33,7 +33,7 @@ from edgeparts.errors import InputError
 from edgeparts.io.files import write_text_atomic
 from edgeparts.models import ObjectLibrary, ObjectModel, PartDictionary
 from edgeparts.parallel import run_tasks, task_seeds
-from edgeparts.parts import rank_parts, transfer
+from edgeparts.parts import TransferSettings, rank_parts, transfer
 from edgeparts.sim.objects import OBJECTS, Mesh
 from edgeparts.sim.simulate import (
     GraspBatch,
@@ -44,9 +44,20 @@ from edgeparts.sim.simulate import (
     planner_points,
     simulate_grasps,
 )
-from edgeparts.sim.stats import RateRow, write_table
+from edgeparts.sim.stats import RateRow, ratio_interval, write_table
 
-__all__ = ["PAPER_TABLES", "ExperimentConfig", "dynamic_check", "run_paper_sim"]
+__all__ = [
+    "CONFIGS",
+    "PAPER",
+    "PAPER_TABLES",
+    "ExperimentConfig",
+    "TransferConfig",
+    "dynamic_check",
+    "experiment_meshes",
+    "load_run",
+    "run_paper_sim",
+    "training_model",
+]
 
 # The paper's Tables I and II: (successes, total) per object.
 PAPER_TABLES = {
@@ -63,6 +74,72 @@ PAPER_TABLES = {
         "wine_glass": (8096, 126254),
     },
 }
+
+
+@dataclass(frozen=True)
+class TransferConfig:
+    """One way of ranking parts and executing transferred grasps, run on the same models.
+
+    Attributes
+    ----------
+    name : str
+        Names its tables, dictionaries and checkpoints (letters, digits, ``-``, ``_``).
+    settings : TransferSettings
+        Ranking and transfer (:class:`edgeparts.parts.TransferSettings`).
+    sample_bandwidth : (metres, radians), optional
+        Kernel with which the executed grasps are drawn from h_delta (see
+        :func:`edgeparts.parts.transfer`); None: h_delta's own kernels.
+    """
+
+    name: str
+    settings: TransferSettings = field(default_factory=TransferSettings)
+    sample_bandwidth: tuple[float, float] | None = (0.002, 0.03)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.name, str) and self.name) or not all(
+            ch.isalnum() or ch in "-_" for ch in self.name
+        ):
+            msg = f"Expected a configuration name of letters, digits, - and _, got {self.name!r}."
+            raise InputError(msg)
+        if not isinstance(self.settings, TransferSettings):
+            msg = f"Expected TransferSettings, got {type(self.settings).__name__}."
+            raise InputError(msg)
+        if self.sample_bandwidth is not None:
+            h, sigma = (float(v) for v in self.sample_bandwidth)
+            if not (h > 0 and 0 < sigma <= math.pi):
+                msg = f"Expected a sample bandwidth (m > 0, rad), got {self.sample_bandwidth!r}."
+                raise InputError(msg)
+            object.__setattr__(self, "sample_bandwidth", (h, sigma))
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON values."""
+        return {
+            "name": self.name,
+            "settings": self.settings.as_dict(),
+            "sample_bandwidth": None
+            if self.sample_bandwidth is None
+            else list(self.sample_bandwidth),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TransferConfig:
+        """A configuration from :meth:`as_dict` output."""
+        bandwidth = data.get("sample_bandwidth")
+        return cls(
+            name=str(data["name"]),
+            settings=TransferSettings.from_dict(dict(data.get("settings", {}))),
+            sample_bandwidth=None if bandwidth is None else tuple(bandwidth),
+        )
+
+
+#: The paper's method as it stood before issue 14: c = 5, alignments sampled from q^c around
+#: six modes, f with the models' own grasp kernel (5 mm, 0.3 rad), Eq. 12's absolute weights;
+#: executed grasps drawn from h_delta with a (2 mm, 0.03 rad) kernel (the paper does not say
+#: with which kernel it sampled; its own, 5 mm / 0.3 rad, spoils most force-closure grasps).
+PAPER = TransferConfig("paper")
+
+#: Named configurations for the command line.
+CONFIGS: dict[str, TransferConfig] = {"paper": PAPER}
 
 
 @dataclass(frozen=True)
@@ -85,8 +162,9 @@ class ExperimentConfig:
         Default ``min(n_eval, 1000)``: 1000 give a 95% interval of about +-3%.
     ks : tuple of int
         Dictionary sizes K to evaluate; 1 is Table I.
-    c : float
-        Exponent of Eq. 7 / 12.
+    configs : tuple of TransferConfig
+        Ways of ranking and transferring, each evaluated on the same training models; the
+        first is the main one (the reference column's kernel, the recording).
     n_points : int
         Surface points of each visual model v_o.
     bc_samples : int
@@ -94,15 +172,9 @@ class ExperimentConfig:
     visual_bandwidth : (metres, radians)
         Kernel of the surface densities v_o.
     grasp_bandwidth : (metres, radians)
-        Kernel of the grasp densities, used for ranking (broad: Bhattacharyya coefficients
-        of narrow 6-D kernels are tiny and noisy, ~0.03 at 0.05 rad).
-    sample_bandwidth : (metres, radians)
-        Kernel with which transferred grasps are drawn from h_delta for execution (see
-        :func:`edgeparts.parts.transfer`). Narrow: Ferrari-Canny successes are fragile;
-        grasps drawn from the mug's own g_o succeed 8 / 18 / 34 / 43 % of the time at
-        (5 mm, 0.3) / (3 mm, 0.15) / (2 mm, 0.05) / (1 mm, 0.03 rad), the planner 15 %.
+        Kernel of the grasp densities g_o stored in the models.
     segments : int
-        Angular resolution of the generated meshes (32: 2-3k triangles).
+        Angular resolution of the generated meshes (32: 3-5k triangles).
     seed : int
     sim : SimSettings
     """
@@ -113,12 +185,11 @@ class ExperimentConfig:
     n_eval: int = 5_000
     n_reference: int | None = None
     ks: tuple[int, ...] = (1, 3)
-    c: float = 5.0
+    configs: tuple[TransferConfig, ...] = (PAPER,)
     n_points: int = 2000
     bc_samples: int = 4000
     visual_bandwidth: tuple[float, float] = (0.004, 0.3)
     grasp_bandwidth: tuple[float, float] = (0.005, 0.3)
-    sample_bandwidth: tuple[float, float] = (0.002, 0.03)
     segments: int = 32
     seed: int = 0
     sim: SimSettings = field(default_factory=SimSettings)
@@ -141,12 +212,20 @@ class ExperimentConfig:
         ):
             msg = f"Expected dictionary sizes K as ints >= 1, got {self.ks!r}."
             raise InputError(msg)
-        if not (self.c > 0 and math.isfinite(self.c)):
-            msg = f"Expected the exponent c > 0, got {self.c!r}."
+        configs = tuple(self.configs)
+        names = [c.name for c in configs if isinstance(c, TransferConfig)]
+        if not configs or len(names) != len(configs) or len(set(names)) != len(names):
+            msg = f"Expected one or more TransferConfig with distinct names, got {configs!r}."
             raise InputError(msg)
+        object.__setattr__(self, "configs", configs)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             msg = f"Expected the seed to be an int >= 0, got {self.seed!r}."
             raise InputError(msg)
+
+    @property
+    def main(self) -> TransferConfig:
+        """The first configuration."""
+        return self.configs[0]
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON values."""
@@ -157,16 +236,54 @@ class ExperimentConfig:
             "n_eval": self.n_eval,
             "n_reference": self.n_reference,
             "ks": list(self.ks),
-            "c": self.c,
+            "configs": [c.as_dict() for c in self.configs],
             "n_points": self.n_points,
             "bc_samples": self.bc_samples,
             "visual_bandwidth": list(self.visual_bandwidth),
             "grasp_bandwidth": list(self.grasp_bandwidth),
-            "sample_bandwidth": list(self.sample_bandwidth),
             "segments": self.segments,
             "seed": self.seed,
             "sim": self.sim.as_dict(),
         }
+
+
+def load_run(output: str | Path) -> tuple[ExperimentConfig, dict[str, Any]]:
+    """The configuration and ``experiment.json`` of a finished :func:`run_paper_sim` run.
+
+    Raises
+    ------
+    InputError
+        If the folder holds no finished run of this version.
+    """
+    path = Path(output) / "experiment.json"
+    if not path.is_file():
+        msg = f"{output}: no experiment.json; give the folder of a finished paper-sim run."
+        raise InputError(msg)
+    stored = json.loads(path.read_text(encoding="utf-8"))
+    if stored.get("schema") != "edgeparts.experiment.paper-sim" or stored.get("version") != 2:
+        msg = (
+            f"{path}: not a version-2 paper-sim result (schema {stored.get('schema')!r}, "
+            f"version {stored.get('version')!r}); rerun the experiment with this edgeparts."
+        )
+        raise InputError(msg)
+    cfg = dict(stored["config"])
+    config = ExperimentConfig(
+        objects=tuple(cfg["objects"]),
+        n_grasps=int(cfg["n_grasps"]),
+        n_parts=int(cfg["n_parts"]),
+        n_eval=int(cfg["n_eval"]),
+        n_reference=int(cfg["n_reference"]),
+        ks=tuple(int(k) for k in cfg["ks"]),
+        configs=tuple(TransferConfig.from_dict(c) for c in cfg["configs"]),
+        n_points=int(cfg["n_points"]),
+        bc_samples=int(cfg["bc_samples"]),
+        visual_bandwidth=tuple(cfg["visual_bandwidth"]),
+        grasp_bandwidth=tuple(cfg["grasp_bandwidth"]),
+        segments=int(cfg["segments"]),
+        seed=int(cfg["seed"]),
+        sim=SimSettings(**cfg["sim"]),
+    )
+    return config, stored
 
 
 def _seed(config: ExperimentConfig, stage: int, index: int) -> int:
@@ -180,15 +297,19 @@ def _say(log: Any, text: str) -> None:
         log(text)
 
 
-def _training_model(
+def training_model(
     config: ExperimentConfig,
     mesh: Mesh,
     index: int,
     out: Path,
-    workers: int,
-    scheduler: Any,
-    log: Any,
+    *,
+    workers: int = 1,
+    scheduler: Any = None,
+    log: Any = None,
 ) -> tuple[ObjectModel, GraspBatch]:
+    """The training model of ``mesh`` (object ``index`` of ``config.objects``) and the
+    surface-normal grasps it was built from, simulated into ``out/checkpoints`` (resumed
+    from there) and saved as ``out/models/NAME.npz``."""
     rng = np.random.default_rng(_seed(config, 0, index))
     points, normals = planner_points(mesh, rng)
     grasps = simulate_grasps(
@@ -225,29 +346,33 @@ def _sample_poses(
     model: ObjectModel,
     n: int,
     seed: int,
-    bandwidth: tuple[float, float],
+    tc: TransferConfig,
 ):
     got = transfer(
         dictionary,
         model.visual,
         n_grasps=n,
         rng=np.random.default_rng(seed),
-        sample_bandwidth=bandwidth,
+        settings=tc.settings,
+        sample_bandwidth=tc.sample_bandwidth,
     )
     return geometry.transform_from_pq(got.positions, got.quaternions), got
 
 
-def _own_poses(model: ObjectModel, n: int, seed: int, bandwidth: tuple[float, float]) -> np.ndarray:
+def _own_poses(
+    model: ObjectModel, n: int, seed: int, bandwidth: tuple[float, float] | None
+) -> np.ndarray:
     """``n`` palm poses drawn from the model's own g_o kernels with ``bandwidth``."""
     g = model.grasps
     if g is None:  # pragma: no cover - training models always have grasps
         msg = f"Model {model.name!r} has no grasps."
         raise InputError(msg)
-    narrow = type(g)(*bandwidth).fit(g.positions_, g.quaternions_, g.weights_)
-    return geometry.transform_from_pq(*narrow.sample(n, rng=np.random.default_rng(seed)))
+    if bandwidth is not None:
+        g = type(g)(*bandwidth).fit(g.positions_, g.quaternions_, g.weights_)
+    return geometry.transform_from_pq(*g.sample(n, rng=np.random.default_rng(seed)))
 
 
-def _meshes(config: ExperimentConfig) -> dict[str, Mesh]:
+def experiment_meshes(config: ExperimentConfig) -> dict[str, Mesh]:
     """The experiment's objects, by name, at its mesh resolution."""
     return {name: OBJECTS[name](segments=config.segments) for name in config.objects}
 
@@ -256,13 +381,13 @@ def _row(label: str, batch: GraspBatch) -> RateRow:
     return RateRow.from_counts(label, int(batch.success.sum()), len(batch))
 
 
-def _write_parts_table(out: Path, folds: list[dict[str, Any]]) -> None:
-    """``parts.md`` / ``parts.csv``: per fold, the chosen parts (rank, source object, radius,
+def _write_parts_table(out: Path, tc: TransferConfig, folds: list[dict[str, Any]]) -> None:
+    """``parts_NAME.md`` / ``.csv``: per fold, the chosen parts (rank, source object, radius,
     generality) and, for the largest K evaluated, how many of the executed grasps each part
     supplied and how many succeeded: which parts were chosen and how their grasps fared."""
     k_max = max(int(key[1:]) for key in folds[0] if key.startswith("k") and key[1:].isdigit())
     lines = [
-        f"# Parts chosen per fold, and the grasps each supplied (K = {k_max})",
+        f"# Parts chosen per fold ({tc.name}), and the grasps each supplied (K = {k_max})",
         "",
         "| held out | rank | source | radius | generality | grasps | successes | rate |",
         "|---|---|---|---|---|---|---|---|",
@@ -282,68 +407,156 @@ def _write_parts_table(out: Path, folds: list[dict[str, Any]]) -> None:
                 f"{fold['held_out']},{rank + 1},{part['source']},{part['radius_m']:.6f},"
                 f"{part['generality']:.6f},{part['stderr']:.6f},{n},{s}"
             )
-    write_text_atomic(out / "parts.md", "\n".join(lines) + "\n")
-    write_text_atomic(out / "parts.csv", "\n".join(csv) + "\n")
+    write_text_atomic(out / f"parts_{tc.name}.md", "\n".join(lines) + "\n")
+    write_text_atomic(out / f"parts_{tc.name}.csv", "\n".join(csv) + "\n")
 
 
 def _write_table3(
     out: Path,
+    config: ExperimentConfig,
     planner: dict[str, RateRow],
-    transferred: dict[str, RateRow],
+    transferred: dict[str, dict[str, RateRow]],
     own: dict[str, RateRow],
 ) -> list[dict[str, Any]]:
-    rows = []
+    """``table3.md`` (wide: per object the planner, each configuration's K = 1 transfer and
+    ratio with its 95% interval, the own-g_o reference and the paper's), ``table3.csv`` (long:
+    one row per configuration and object, the counts) and the bar chart."""
+    names = [tc.name for tc in config.configs]
+    head = " | ".join(f"{n} transfer | {n} ratio (95%)" for n in names)
     lines = [
         "# Table III: success rates, surface-normal planner vs grasp transfer (K = 1)",
         "",
-        "The own-g_o column draws grasps from the object's own grasp density with the same "
-        "kernel as the transferred ones: what a perfect transfer could reach.",
+        "Ratios are transfer / planner with a 95% Katz interval. The own-g_o column draws grasps "
+        f"from the object's own grasp density with the {config.main.name} configuration's "
+        "kernel: what a perfect transfer could reach.",
         "",
-        "| object | planner | transfer | ratio | own g_o | paper planner | paper transfer "
-        "| paper ratio |",
-        "|---|---|---|---|---|---|---|---|",
+        f"| object | planner | {head} | own g_o | paper planner | paper transfer | paper ratio |",
+        "|---|---|" + "---|---|" * len(names) + "---|---|---|---|",
     ]
     csv = [
-        "object,planner_rate,transfer_rate,ratio,own_rate,paper_planner_rate,paper_transfer_rate"
+        "config,seed,object,planner_successes,planner_n,transfer_successes,transfer_n,"
+        "ratio,ratio_low,ratio_high"
     ]
+    rows = []
     for name, prow in planner.items():
-        trow, orow = transferred[name], own[name]
-        ratio = trow.rate / prow.rate if prow.rate > 0 else math.inf
+        cells = []
+        entry: dict[str, Any] = {"object": name, "planner": prow.rate, "own": own[name].rate}
+        for tc in config.configs:
+            trow = transferred[tc.name][name]
+            if prow.successes:
+                ratio, low, high = ratio_interval(
+                    trow.successes, trow.total, prow.successes, prow.total
+                )
+            else:
+                ratio, low, high = math.inf, math.nan, math.inf
+            cells.append(f"{100 * trow.rate:.1f}% | {ratio:.2f}x ({low:.2f}-{high:.2f})")
+            csv.append(
+                f"{tc.name},{config.seed},{name},{prow.successes},{prow.total},"
+                f"{trow.successes},{trow.total},{ratio:.6f},{low:.6f},{high:.6f}"
+            )
+            entry[tc.name] = {"transfer": trow.rate, "ratio": ratio, "low": low, "high": high}
         pp = PAPER_TABLES["planner"].get(name)
         pt = PAPER_TABLES["transfer"].get(name)
         pr = pp[0] / pp[1] if pp else math.nan
         tr = pt[0] / pt[1] if pt else math.nan
         lines.append(
-            f"| {name} | {100 * prow.rate:.1f}% | {100 * trow.rate:.1f}% | {ratio:.2f}x "
-            f"| {100 * orow.rate:.1f}% | {100 * pr:.1f}% | {100 * tr:.1f}% | {tr / pr:.2f}x |"
+            f"| {name} | {100 * prow.rate:.1f}% | {' | '.join(cells)} "
+            f"| {100 * own[name].rate:.1f}% "
+            f"| {100 * pr:.1f}% | {100 * tr:.1f}% | {tr / pr:.2f}x |"
         )
-        csv.append(
-            f"{name},{prow.rate:.6f},{trow.rate:.6f},{ratio:.6f},{orow.rate:.6f},{pr:.6f},{tr:.6f}"
-        )
-        rows.append(
-            {
-                "object": name,
-                "planner": prow.rate,
-                "transfer": trow.rate,
-                "ratio": ratio,
-                "own": orow.rate,
-            }
-        )
+        rows.append(entry)
     write_text_atomic(out / "table3.md", "\n".join(lines) + "\n")
     write_text_atomic(out / "table3.csv", "\n".join(csv) + "\n")
     from edgeparts.viz import plot_table3
 
-    bars = [
-        {
+    bars = []
+    for name in planner:
+        bar: dict[str, Any] = {
             "object": name,
             "planner": (planner[name].successes, planner[name].total),
-            "transfer": (transferred[name].successes, transferred[name].total),
-            "own g_o": (own[name].successes, own[name].total),
         }
-        for name in planner
-    ]
+        for tc in config.configs:
+            row = transferred[tc.name][name]
+            bar[f"transfer ({tc.name})"] = (row.successes, row.total)
+        bar["own g_o"] = (own[name].successes, own[name].total)
+        bars.append(bar)
     plot_table3(bars, [out / "table3.png", out / "table3.svg"])
     return rows
+
+
+def _fold(
+    config: ExperimentConfig,
+    tc: TransferConfig,
+    i: int,
+    name: str,
+    models: dict[str, ObjectModel],
+    mesh: Mesh,
+    out: Path,
+    workers: int,
+    scheduler: Any,
+    log: Any,
+) -> tuple[dict[str, Any], dict[int, RateRow]]:
+    """Rank parts without ``name``, transfer to it with every K and execute the grasps."""
+    library = ObjectLibrary([models[o] for o in config.objects if o != name])
+    dictionary, report = rank_parts(
+        library,
+        n_parts=config.n_parts,
+        keep=max(config.ks),
+        settings=tc.settings,
+        seed=_seed(config, 2, i),
+        n_samples=config.bc_samples,
+        workers=workers,
+        scheduler=scheduler,
+        checkpoint=out / "checkpoints" / tc.name / f"parts-without-{name}",
+        progress=f"parts for {name} ({tc.name})",
+    )
+    (out / "dictionaries" / tc.name).mkdir(parents=True, exist_ok=True)
+    io.save_dictionary(out / "dictionaries" / tc.name / f"{name}.npz", dictionary)
+    fold: dict[str, Any] = {
+        "held_out": name,
+        "parts": [],
+        "rejected": {r.value: n for r, n in report.rejections.items()},
+    }
+    for rp in dictionary.parts:
+        fold["parts"].append(
+            {
+                "source": rp.part.source,
+                "radius_m": rp.part.radius,
+                "centre_m": [float(x) for x in rp.part.centre],
+                "n_points": rp.part.n_points,
+                "n_grasps": rp.part.n_grasps,
+                "generality": rp.generality,
+                "stderr": rp.stderr,
+            }
+        )
+    rows = {}
+    for k in config.ks:
+        top_k = PartDictionary(dictionary.parts[:k], c=dictionary.c, params=dictionary.params)
+        poses, got = _sample_poses(top_k, models[name], config.n_eval, _seed(config, 3 + k, i), tc)
+        batch = execute_poses(
+            mesh,
+            poses,
+            settings=config.sim,
+            workers=workers,
+            scheduler=scheduler,
+            checkpoint=out / "checkpoints" / tc.name / f"transfer-k{k}-{name}",
+            progress=f"transferred grasps on {name} (K={k}, {tc.name})",
+        )
+        rows[k] = _row(name, batch)
+        fold[f"k{k}"] = {
+            "successes": int(batch.success.sum()),
+            "total": len(batch),
+            "part_weights": [float(w) for w in got.part_weights],
+            "successes_by_part": [int((batch.success & (got.part == j)).sum()) for j in range(k)],
+            "grasps_by_part": [int((got.part == j).sum()) for j in range(k)],
+            # Per part, the modes of q_p on the held-out object (part -> object frame).
+            "alignments": [np.round(m, 9).tolist() for m in got.alignments],
+        }
+        _say(
+            log,
+            f"{name}, K={k} ({tc.name}): {fold[f'k{k}']['successes']} of {len(batch)} succeeded",
+        )
+    return fold, rows
 
 
 def run_paper_sim(
@@ -375,12 +588,12 @@ def run_paper_sim(
     for sub in ("models", "dictionaries", "checkpoints"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    meshes = _meshes(config)
+    meshes = experiment_meshes(config)
     models: dict[str, ObjectModel] = {}
     planner_rows: dict[str, RateRow] = {}
     for i, name in enumerate(config.objects):
-        models[name], grasps = _training_model(
-            config, meshes[name], i, out, workers, scheduler, log
+        models[name], grasps = training_model(
+            config, meshes[name], i, out, workers=workers, scheduler=scheduler, log=log
         )
         planner_rows[name] = _row(name, grasps)
     write_table(
@@ -389,81 +602,35 @@ def run_paper_sim(
         out / "table2.csv",
         "Table II: surface-normal planner",
     )
-    transfer_rows: dict[int, dict[str, RateRow]] = {k: {} for k in config.ks}
-    folds = []
-    for i, name in enumerate(config.objects):
-        library = ObjectLibrary([models[o] for o in config.objects if o != name])
-        dictionary, report = rank_parts(
-            library,
-            n_parts=config.n_parts,
-            keep=max(config.ks),
-            c=config.c,
-            seed=_seed(config, 2, i),
-            n_samples=config.bc_samples,
-            workers=workers,
-            scheduler=scheduler,
-            checkpoint=out / "checkpoints" / f"parts-without-{name}",
-            progress=f"parts for {name}",
-        )
-        io.save_dictionary(out / "dictionaries" / f"{name}.npz", dictionary)
-        fold: dict[str, Any] = {
-            "held_out": name,
-            "parts": [],
-            "rejected": {r.value: n for r, n in report.rejections.items()},
-        }
-        for rp in dictionary.parts:
-            fold["parts"].append(
-                {
-                    "source": rp.part.source,
-                    "radius_m": rp.part.radius,
-                    "centre_m": [float(x) for x in rp.part.centre],
-                    "n_points": rp.part.n_points,
-                    "n_grasps": rp.part.n_grasps,
-                    "generality": rp.generality,
-                    "stderr": rp.stderr,
-                }
+    transfer_rows: dict[str, dict[int, dict[str, RateRow]]] = {}
+    folds: dict[str, list[dict[str, Any]]] = {}
+    for tc in config.configs:
+        transfer_rows[tc.name] = {k: {} for k in config.ks}
+        folds[tc.name] = []
+        for i, name in enumerate(config.objects):
+            fold, rows = _fold(
+                config, tc, i, name, models, meshes[name], out, workers, scheduler, log
             )
+            folds[tc.name].append(fold)
+            for k, row in rows.items():
+                transfer_rows[tc.name][k][name] = row
         for k in config.ks:
-            top_k = PartDictionary(dictionary.parts[:k], c=dictionary.c)
-            poses, got = _sample_poses(
-                top_k, models[name], config.n_eval, _seed(config, 3 + k, i), config.sample_bandwidth
+            stem = f"table1_{tc.name}" + ("" if k == 1 else f"_k{k}")
+            write_table(
+                list(transfer_rows[tc.name][k].values()),
+                out / f"{stem}.md",
+                out / f"{stem}.csv",
+                f"Table I ({tc.name}): grasps transferred to a new object (K = {k})",
             )
-            batch = execute_poses(
-                meshes[name],
-                poses,
-                settings=config.sim,
-                workers=workers,
-                scheduler=scheduler,
-                checkpoint=out / "checkpoints" / f"transfer-k{k}-{name}",
-                progress=f"transferred grasps on {name} (K={k})",
-            )
-            transfer_rows[k][name] = _row(name, batch)
-            fold[f"k{k}"] = {
-                "successes": int(batch.success.sum()),
-                "total": len(batch),
-                "part_weights": [float(w) for w in got.part_weights],
-                "successes_by_part": [
-                    int((batch.success & (got.part == j)).sum()) for j in range(k)
-                ],
-                "grasps_by_part": [int((got.part == j).sum()) for j in range(k)],
-                # Per part, the modes of q_p on the held-out object (part -> object frame).
-                "alignments": [np.round(m, 9).tolist() for m in got.alignments],
-            }
-            _say(log, f"{name}, K={k}: {fold[f'k{k}']['successes']} of {len(batch)} succeeded")
-        folds.append(fold)
-    for k in config.ks:
-        stem = "table1" if k == 1 else f"table1_k{k}"
-        write_table(
-            list(transfer_rows[k].values()),
-            out / f"{stem}.md",
-            out / f"{stem}.csv",
-            f"Table I: grasps transferred to a new object (K = {k})",
-        )
+        _write_parts_table(out, tc, folds[tc.name])
     k_main = 1 if 1 in config.ks else min(config.ks)
     own_rows = {}
     for i, name in enumerate(config.objects):
         poses = _own_poses(
-            models[name], int(config.n_reference or 1), _seed(config, 3, i), config.sample_bandwidth
+            models[name],
+            int(config.n_reference or 1),
+            _seed(config, 3, i),
+            config.main.sample_bandwidth,
         )
         batch = execute_poses(
             meshes[name],
@@ -475,11 +642,16 @@ def run_paper_sim(
             progress=f"grasps from {name}'s own g_o",
         )
         own_rows[name] = _row(name, batch)
-    table3 = _write_table3(out, planner_rows, transfer_rows[k_main], own_rows)
-    _write_parts_table(out, folds)
+    table3 = _write_table3(
+        out,
+        config,
+        planner_rows,
+        {tc.name: transfer_rows[tc.name][k_main] for tc in config.configs},
+        own_rows,
+    )
     result = {
         "schema": "edgeparts.experiment.paper-sim",
-        "version": 1,
+        "version": 2,
         "config": config.as_dict(),
         "seeds": {
             name: {
@@ -494,13 +666,18 @@ def run_paper_sim(
         "quality": {
             "measure": "Ferrari-Canny epsilon, L1 wrench space",
             "mu": config.sim.mu,
+            "palm_mu": config.sim.palm_mu,
             "cone_edges": config.sim.n_edges,
             "torque_scale_m": {n: meshes[n].max_radius(meshes[n].centre_of_mass()) for n in meshes},
             "threshold": config.sim.threshold,
         },
         "table2": {n: r.as_dict() for n, r in planner_rows.items()},
         "table1": {
-            str(k): {n: r.as_dict() for n, r in rows.items()} for k, rows in transfer_rows.items()
+            tc.name: {
+                str(k): {n: r.as_dict() for n, r in rows.items()}
+                for k, rows in transfer_rows[tc.name].items()
+            }
+            for tc in config.configs
         },
         "table3": table3,
         "own": {n: r.as_dict() for n, r in own_rows.items()},
@@ -534,7 +711,14 @@ def _dynamic_task(shared: tuple, task: tuple, seed: np.random.SeedSequence) -> n
         )
         if res.status is not GraspStatus.OK or res.n_contacts == 0:
             continue
-        q = ferrari_canny(res.positions, res.normals, centre, scale, settings.quality())
+        q = ferrari_canny(
+            res.positions,
+            res.normals,
+            centre,
+            scale,
+            settings.quality(),
+            friction=settings.friction(res.fingers),
+        )
         dyn = lift_test(mesh, res, mu=settings.mu, rng=rng, closing=0.1)
         out[i] = (q.epsilon, float(dyn.held))
     return out
@@ -560,10 +744,13 @@ def dynamic_check(
     from edgeparts.sim.grasping import GraspStatus
 
     out = Path(output)
-    meshes = _meshes(config)
+    meshes = experiment_meshes(config)
     tasks = []
     for name in config.objects:
-        for kind, folder in (("planner", f"grasps-{name}"), ("transfer", f"transfer-k1-{name}")):
+        for kind, folder in (
+            ("planner", f"grasps-{name}"),
+            ("transfer", f"{config.main.name}/transfer-k1-{name}"),
+        ):
             batch = load_batches(out / "checkpoints" / folder, config.sim.threshold)
             ok = batch.status == list(GraspStatus).index(GraspStatus.OK)
             executed = batch.requested[ok][:n]

@@ -32,6 +32,7 @@ __all__ = [
     "binomial_interval",
     "csv_table",
     "markdown_table",
+    "ratio_interval",
     "write_table",
 ]
 
@@ -124,6 +125,41 @@ def binomial_interval(
     if k == n:
         high = 1.0
     return low, high
+
+
+def ratio_interval(
+    successes_a: int, total_a: int, successes_b: int, total_b: int, level: float = 0.95
+) -> tuple[float, float, float]:
+    """The ratio of two success rates, (k_a / n_a) / (k_b / n_b), with a confidence interval.
+
+    The Katz log interval of a risk ratio: ``log r +- z sqrt(1/k_a - 1/n_a + 1/k_b - 1/n_b)``,
+    z the ``(1 + level) / 2`` normal quantile; with no success in a the ratio and its low
+    bound are 0 and the high bound uses 0.5 successes (the usual continuity correction).
+
+    Parameters
+    ----------
+    successes_a, total_a : int
+        Numerator counts (e.g. transferred grasps).
+    successes_b, total_b : int
+        Denominator counts (e.g. the planner's), ``successes_b >= 1``.
+    level : float
+
+    Returns
+    -------
+    (ratio, low, high) : tuple of float
+    """
+    ka, na = _check_counts(successes_a, total_a)
+    kb, nb = _check_counts(successes_b, total_b)
+    if kb == 0:
+        msg = "The denominator rate has no success; the ratio is undefined."
+        raise InputError(msg)
+    z = float(_scipy_stats.norm.ppf(0.5 + _check_level(level) / 2.0))
+    ratio = (ka / na) / (kb / nb)
+    k_eff = ka if ka > 0 else 0.5
+    spread = z * math.sqrt(1.0 / k_eff - 1.0 / na + 1.0 / kb - 1.0 / nb)
+    centre = math.log((k_eff / na) / (kb / nb))
+    low = 0.0 if ka == 0 else math.exp(centre - spread)
+    return ratio, low, math.exp(centre + spread)
 
 
 @dataclass(frozen=True)

@@ -166,7 +166,7 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
     )
     out = tmp_path / "run"
     result = run_paper_sim(config, out, workers=1, log=None)
-    for name in ("table1", "table1_k2", "table2", "table3"):
+    for name in ("table1_paper", "table1_paper_k2", "table2", "table3"):
         assert (out / f"{name}.md").is_file()
         assert (out / f"{name}.csv").is_file()
     assert (out / "table3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -179,39 +179,46 @@ def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
         table3 = list(csv.DictReader(f))
     assert [r["object"] for r in table3] == list(config.objects)
     for r in table3:
-        assert 0 <= float(r["own_rate"]) <= 1
-        ratio = float(r["transfer_rate"]) / float(r["planner_rate"])
+        assert r["config"] == "paper"
+        assert int(r["seed"]) == config.seed
+        assert int(r["planner_n"]) == 400
+        assert int(r["transfer_n"]) == 60
+        ratio = (int(r["transfer_successes"]) / 60) / (int(r["planner_successes"]) / 400)
         assert float(r["ratio"]) == pytest.approx(ratio, rel=1e-4)  # 6 decimals in the CSV
-    with open(out / "parts.csv", newline="") as f:
+        assert float(r["ratio_low"]) <= float(r["ratio"]) <= float(r["ratio_high"])
+    with open(out / "parts_paper.csv", newline="") as f:
         parts = list(csv.DictReader(f))
     assert [(r["held_out"], r["rank"]) for r in parts] == [
         (name, str(rank)) for name in config.objects for rank in (1, 2)
     ]
     assert all(r["source"] != r["held_out"] for r in parts)
     stored = json.loads((out / "experiment.json").read_text())
-    for fold in stored["folds"]:
+    assert list(stored["folds"]) == ["paper"]
+    for fold in stored["folds"]["paper"]:
         mine = [r for r in parts if r["held_out"] == fold["held_out"]]
         assert [int(r["grasps"]) for r in mine] == fold["k2"]["grasps_by_part"]
         assert [int(r["successes"]) for r in mine] == fold["k2"]["successes_by_part"]
-    assert "| held out | rank |" in (out / "parts.md").read_text()
+    assert "| held out | rank |" in (out / "parts_paper.md").read_text()
     assert stored["config"]["n_grasps"] == 400
     assert {n: r["total"] for n, r in stored["own"].items()} == dict.fromkeys(config.objects, 40)
     assert stored["quality"]["mu"] == 0.3
-    assert len(stored["folds"]) == 3
-    for fold in stored["folds"]:
+    assert len(stored["folds"]["paper"]) == 3
+    for fold in stored["folds"]["paper"]:
         assert fold["held_out"] not in {p["source"] for p in fold["parts"]}
         assert fold["k1"]["total"] == 60
         assert sum(fold["k2"]["grasps_by_part"]) == 60
     for name in config.objects:
         assert io.load_model(out / "models" / f"{name}.npz").n_grasps > 0
-        assert io.load_dictionary(out / "dictionaries" / f"{name}.npz").k == 2
+        assert io.load_dictionary(out / "dictionaries" / "paper" / f"{name}.npz").k == 2
     # Its recording: every fold's best part at the modes of its alignment (experiment.json).
     rrd = record_paper_sim(config, out, tmp_path / "run.rrd")
     rows = read_rrd(rrd)
-    for fold in stored["folds"]:
+    for fold in stored["folds"]["paper"]:
         modes = np.array(fold["k1"]["alignments"][0])
         assert modes.shape[1:] == (4, 4)
-        part = io.load_dictionary(out / "dictionaries" / f"{fold['held_out']}.npz")[0].part
+        part = io.load_dictionary(out / "dictionaries" / "paper" / f"{fold['held_out']}.npz")[
+            0
+        ].part
         base = f"/world/folds/{fold['held_out']}/aligned"
         (points,) = cells(rows, f"{base}/mode_0", "Points3D:positions")
         moved = part.visual.positions_ @ modes[0, :3, :3].T + modes[0, :3, 3]

@@ -15,6 +15,7 @@ from edgeparts.sim.stats import (
     IntervalMethod,
     RateRow,
     binomial_interval,
+    ratio_interval,
     write_table,
 )
 
@@ -199,3 +200,21 @@ def test_write_table_errors(tmp_path):
 
 
 # --- chart -------------------------------------------------------------------------------
+
+
+def test_ratio_interval_katz():
+    # Hand-computed: (30/100) / (10/100) = 3; log-SE sqrt(1/30 - 1/100 + 1/10 - 1/100).
+    ratio, low, high = ratio_interval(30, 100, 10, 100)
+    se = math.sqrt(1 / 30 - 1 / 100 + 1 / 10 - 1 / 100)
+    assert ratio == pytest.approx(3.0)
+    assert low == pytest.approx(3.0 * math.exp(-Z95 * se))
+    assert high == pytest.approx(3.0 * math.exp(Z95 * se))
+    # more trials, narrower; the interval always holds the ratio
+    _, low2, high2 = ratio_interval(300, 1000, 100, 1000)
+    assert low < low2 < 3.0 < high2 < high
+    ratio, low, high = ratio_interval(0, 50, 5, 50)
+    assert ratio == 0.0
+    assert low == 0.0
+    assert high > 0.0
+    with pytest.raises(InputError, match="no success"):
+        ratio_interval(3, 10, 0, 10)

@@ -66,8 +66,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default: --eval-grasps, at most 1000)",
     )
     e.add_argument("--k", type=int, nargs="+", default=[1, 3], help="dictionary sizes (1 3)")
-    e.add_argument("--mu", type=float, default=0.3, help="friction coefficient (0.3)")
-    e.add_argument("--c", type=float, default=5.0, help="exponent of Eq. 7 (5)")
+    e.add_argument(
+        "--mu", type=float, default=0.3, help="friction of the finger links (0.3, wood on glass)"
+    )
+    e.add_argument(
+        "--palm-mu", type=float, default=0.2, help="friction of the palm (0.2, plastic on glass)"
+    )
+    e.add_argument(
+        "--configs",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="ranking and transfer configurations to evaluate, the first the main one "
+        "(default: all of " + ", ".join(_config_names()) + ")",
+    )
     e.add_argument("--objects", nargs="+", default=["goblet", "mug", "teapot", "wine_glass"])
     e.add_argument(
         "--dynamic",
@@ -108,6 +120,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
     r.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
     r.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording")
+
+
+def _config_names() -> list[str]:
+    from edgeparts.sim.experiment import CONFIGS
+
+    return list(CONFIGS)
 
 
 def run_real_robot_command(args: argparse.Namespace) -> int:
@@ -175,7 +193,7 @@ def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
     object, the best part of its dictionary, that part moved onto the object by each mode of
     its alignment (from ``experiment.json``, when the run recorded them) and the executed
     K = 1 transferred grasps, green where they succeeded (read back from
-    ``checkpoints/transfer-k1-NAME``).
+    ``checkpoints/CONFIG/transfer-k1-NAME``), for the main configuration.
     """
     import json
 
@@ -190,14 +208,15 @@ def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
     k = 1 if 1 in config.ks else min(config.ks)
     key = {"command": "experiment paper-sim", "config": config.as_dict()}
     stored = json.loads((output / "experiment.json").read_text(encoding="utf-8"))
-    folds = {f["held_out"]: f for f in stored.get("folds", [])}
+    main = config.main.name
+    folds = {f["held_out"]: f for f in stored.get("folds", {}).get(main, [])}
     with viz.open_recording(rrd, key=key, name="paper-sim") as stream:
         viz.log_library(stream, ObjectLibrary(models))
         x = 0.0
         for i, (name, model) in enumerate(zip(names, models, strict=True)):
-            dictionary = io.load_dictionary(output / "dictionaries" / f"{name}.npz")
+            dictionary = io.load_dictionary(output / "dictionaries" / main / f"{name}.npz")
             batch = load_batches(
-                output / "checkpoints" / f"transfer-k{k}-{name}", config.sim.threshold
+                output / "checkpoints" / main / f"transfer-k{k}-{name}", config.sim.threshold
             )
             offset = np.array([x, 0.0, -0.5])  # below the training models
             modes = folds.get(name, {}).get(f"k{k}", {}).get("alignments")
@@ -219,7 +238,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the experiment and print its tables."""
     if args.experiment == "real-robot":
         return run_real_robot_command(args)
-    from edgeparts.sim.experiment import ExperimentConfig, dynamic_check, run_paper_sim
+    from edgeparts.sim.experiment import CONFIGS, ExperimentConfig, dynamic_check, run_paper_sim
     from edgeparts.sim.simulate import SimSettings
 
     if args.output.exists() and not args.output.is_dir():
@@ -228,6 +247,11 @@ def run(args: argparse.Namespace) -> int:
     if args.rrd is not None and not args.rrd.parent.is_dir():
         msg = f"Cannot write --rrd {args.rrd}: folder {args.rrd.parent} does not exist."
         raise InputError(msg)
+    names = args.configs or list(CONFIGS)
+    unknown = [n for n in names if n not in CONFIGS]
+    if unknown:
+        msg = f"Unknown --configs {', '.join(unknown)}; valid ones are {', '.join(CONFIGS)}."
+        raise InputError(msg)
     config = ExperimentConfig(
         objects=tuple(args.objects),
         n_grasps=args.grasps,
@@ -235,9 +259,9 @@ def run(args: argparse.Namespace) -> int:
         n_eval=args.eval_grasps,
         n_reference=args.reference_grasps,
         ks=tuple(sorted(set(args.k))),
-        c=args.c,
+        configs=tuple(CONFIGS[name] for name in names),
         seed=args.seed,
-        sim=SimSettings(mu=args.mu),
+        sim=SimSettings(mu=args.mu, palm_mu=args.palm_mu),
     )
     print(f"edgeparts experiment paper-sim: seed {args.seed}, output {args.output}/")
     try:
