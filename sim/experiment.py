@@ -33,7 +33,8 @@ from edgeparts.errors import InputError
 from edgeparts.io.files import write_text_atomic
 from edgeparts.models import ObjectLibrary, ObjectModel, PartDictionary
 from edgeparts.parallel import run_tasks, task_seeds
-from edgeparts.parts import TransferSettings, rank_parts, transfer
+from edgeparts.parts import PoseSource, TransferSettings, rank_parts, transfer
+from edgeparts.pose import AlignmentOptions
 from edgeparts.sim.objects import OBJECTS, Mesh
 from edgeparts.sim.simulate import (
     GraspBatch,
@@ -47,6 +48,7 @@ from edgeparts.sim.simulate import (
 from edgeparts.sim.stats import RateRow, ratio_interval, write_table
 
 __all__ = [
+    "CANDIDATES",
     "CONFIGS",
     "PAPER",
     "PAPER_TABLES",
@@ -138,8 +140,51 @@ class TransferConfig:
 #: with which kernel it sampled; its own, 5 mm / 0.3 rad, spoils most force-closure grasps).
 PAPER = TransferConfig("paper")
 
+_UPRIGHT = AlignmentOptions(n_modes=24, n_refine=32, max_tilt=math.radians(30.0))
+
+
+def _candidate(
+    name: str,
+    poses: str,
+    c: float,
+    rank_bandwidth: tuple[float, float] | None,
+    sample: tuple[float, float],
+    upright: bool,
+) -> TransferConfig:
+    return TransferConfig(
+        name,
+        TransferSettings(
+            c=c,
+            poses=PoseSource.parse(poses),
+            bandwidth=rank_bandwidth,
+            alignment=_UPRIGHT if upright else AlignmentOptions(),
+        ),
+        sample,
+    )
+
+
+#: The candidates of the nested leave-one-out selection (:mod:`edgeparts.sim.selection`),
+#: fixed before any of them was executed: the paper's method, then the remedies of issue 14
+#: one by one and together: alignments at the modes of q (the paper's c -> infinity limit)
+#: or from q^c at c = 50; 24 modes with an upright prior (30 deg, kept on evidence); a
+#: ranking kernel that sees 1-2 mm / 1-2 deg (2 mm, 0.05 rad) or 3 mm / 0.1 rad; narrower
+#: execution kernels (1 mm, 0.015 rad).
+CANDIDATES: dict[str, TransferConfig] = {
+    c.name: c
+    for c in (
+        PAPER,
+        _candidate("modes", "modes", 5.0, None, (0.002, 0.03), False),
+        _candidate("modes-upright", "modes", 5.0, None, (0.002, 0.03), True),
+        _candidate("modes-upright-fine", "modes", 5.0, (0.002, 0.05), (0.002, 0.03), True),
+        _candidate("modes-upright-fine-sharp", "modes", 5.0, (0.002, 0.05), (0.001, 0.015), True),
+        _candidate("modes-upright-mid-sharp", "modes", 5.0, (0.003, 0.1), (0.001, 0.015), True),
+        _candidate("c50-upright-fine-sharp", "sampled", 50.0, (0.002, 0.05), (0.001, 0.015), True),
+        _candidate("modes-upright-sharp", "modes", 5.0, None, (0.001, 0.015), True),
+    )
+}
+
 #: Named configurations for the command line.
-CONFIGS: dict[str, TransferConfig] = {"paper": PAPER}
+CONFIGS: dict[str, TransferConfig] = dict(CANDIDATES)
 
 
 @dataclass(frozen=True)
@@ -335,6 +380,7 @@ def training_model(
         grasp_bandwidth=config.grasp_bandwidth,
         metadata={"settings": config.sim.as_dict(), "seed": config.seed},
     )
+    (out / "models").mkdir(parents=True, exist_ok=True)
     io.save_model(out / "models" / f"{mesh.name}.npz", model)
     ok = int(grasps.success.sum())
     _say(log, f"{mesh.name}: {ok} of {len(grasps)} surface-normal grasps succeeded")

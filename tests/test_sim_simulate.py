@@ -256,3 +256,53 @@ def test_commands_reject_bad_input_with_one_line(tmp_path, capsys):
     assert not (tmp_path / "z").exists()
     assert not (tmp_path / "x").exists()
     assert not (tmp_path / "y").exists()
+
+
+def test_nested_selection_never_touches_the_held_out_object(tmp_path, monkeypatch):
+    from edgeparts.sim import selection
+    from edgeparts.sim.experiment import CONFIGS
+
+    config = ExperimentConfig(
+        objects=("goblet", "mug", "teapot", "wine_glass"),
+        n_grasps=200,
+        n_points=300,
+        segments=12,
+    )
+    candidates = {n: CONFIGS[n] for n in ("paper", "modes-upright-sharp")}
+    scale = selection.InnerScale(n_parts=2, n_eval=12, bc_samples=200)
+    executed: list[tuple[str, str]] = []
+    real = selection.execute_poses
+
+    def spy(mesh, poses, **kwargs):
+        executed.append((mesh.name, str(kwargs["checkpoint"].name)))
+        return real(mesh, poses, **kwargs)
+
+    monkeypatch.setattr(selection, "execute_poses", spy)
+    out = tmp_path / "run"
+    result = selection.select_settings(config, out, candidates=candidates, scale=scale, log=None)
+    assert set(result["folds"]) == set(config.objects)
+    for held, fold in result["folds"].items():
+        assert fold["chosen"] in candidates
+        for row in fold["candidates"].values():
+            assert set(row["inner"]) == set(config.objects) - {held}
+            for t, inner in row["inner"].items():
+                assert inner["total"] == 12
+                assert inner["part"]["source"] not in (held, t)  # ranked on the other two
+            mean = np.mean([v["log_ratio"] for v in row["inner"].values()])
+            assert row["score"] == pytest.approx(mean)
+        best = max(fold["candidates"].values(), key=lambda r: r["score"])["score"]
+        assert fold["candidates"][fold["chosen"]]["score"] == best
+    # every executed batch ran on a training object of its fold
+    for mesh, folder in executed:
+        held, target = folder.split("-")[:2]
+        assert mesh == target != held
+    assert len(executed) == 4 * 3 * 2
+    assert "| candidate |" in (out / "selection.md").read_text()
+    # resumable: a rerun executes nothing new and reproduces the choice
+    again = selection.select_settings(config, out, candidates=candidates, scale=scale, log=None)
+    assert again == result
+    if len({f["chosen"] for f in result["folds"].values()}) == 1:
+        assert selection.selected_config(out / "selection.json").name == "default"
+    else:
+        with pytest.raises(InputError, match="different candidates"):
+            selection.selected_config(out / "selection.json")

@@ -42,6 +42,7 @@ from typing import Any
 from edgeparts.errors import InputError
 
 NAME = "experiment"
+DEFAULT_CONFIGS = ("paper",)
 HELP = "reproduce the paper's experiments (paper-sim: Tables I-III; real-robot: Fig. 11-13)"
 
 
@@ -77,8 +78,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         metavar="NAME",
-        help="ranking and transfer configurations to evaluate, the first the main one "
-        "(default: all of " + ", ".join(_config_names()) + ")",
+        help="ranking and transfer configurations to evaluate, the first the main one: "
+        + ", ".join(_config_names())
+        + " (default: "
+        + " ".join(DEFAULT_CONFIGS)
+        + ")",
     )
     e.add_argument("--objects", nargs="+", default=["goblet", "mug", "teapot", "wine_glass"])
     e.add_argument(
@@ -92,6 +96,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
     e.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
     e.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording")
+    sel = sub.add_parser(
+        "select",
+        help="nested leave-one-out choice of the ranking and transfer settings",
+        description=SELECT_DOC,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sel.add_argument("-o", "--output", type=Path, default=Path("paper_sim"), help="folder")
+    sel.add_argument("--grasps", type=int, default=20_000, help="grasps per training object")
+    sel.add_argument("--objects", nargs="+", default=["goblet", "mug", "teapot", "wine_glass"])
+    sel.add_argument(
+        "--candidates",
+        nargs="+",
+        metavar="NAME",
+        help="configurations to choose from (default: all of " + ", ".join(_config_names()) + ")",
+    )
+    sel.add_argument("--inner-parts", type=int, default=30, help="parts per inner library (30)")
+    sel.add_argument("--inner-grasps", type=int, default=300, help="grasps per inner transfer")
+    sel.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sel.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
+    sel.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
     r = sub.add_parser(
         "real-robot",
         help="Sec. V-B: generality of pan parts on the knife and knife parts on the pan",
@@ -234,10 +258,56 @@ def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
     return rrd
 
 
+SELECT_DOC = """Choose the ranking and transfer settings of paper-sim by nested leave-one-out.
+
+For every fold (held-out object), each candidate configuration is scored on the three
+training objects only: each is transferred to from parts ranked on the other two, and the
+transferred grasps are executed. The fold takes the candidate with the best geometric-mean
+ratio of transfer to planner success; the held-out object is never used. Shares the
+training grasps (and the output folder) with paper-sim; writes selection.json and
+selection.md.
+
+Example:
+  edgeparts experiment select -o paper_sim --workers 2 --seed 0
+"""
+
+
+def run_select_command(args: argparse.Namespace) -> int:
+    """Run the nested leave-one-out selection and print its table."""
+    from edgeparts.sim.experiment import CONFIGS, ExperimentConfig
+    from edgeparts.sim.selection import InnerScale, select_settings
+
+    names = args.candidates or list(CONFIGS)
+    unknown = [n for n in names if n not in CONFIGS]
+    if unknown:
+        msg = f"Unknown --candidates {', '.join(unknown)}; valid ones are {', '.join(CONFIGS)}."
+        raise InputError(msg)
+    config = ExperimentConfig(objects=tuple(args.objects), n_grasps=args.grasps, seed=args.seed)
+    scale = InnerScale(n_parts=args.inner_parts, n_eval=args.inner_grasps)
+    if args.output.exists() and not args.output.is_dir():
+        msg = f"--output {args.output} is a file; give a folder."
+        raise InputError(msg)
+    print(f"edgeparts experiment select: seed {args.seed}, output {args.output}/")
+    result = select_settings(
+        config,
+        args.output,
+        candidates={n: CONFIGS[n] for n in names},
+        scale=scale,
+        workers=args.workers,
+        scheduler=args.scheduler,
+    )
+    print((args.output / "selection.md").read_text(encoding="utf-8"))
+    chosen = ", ".join(f"{fold}: {v['chosen']}" for fold, v in result["folds"].items())
+    print(f"chosen: {chosen}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the experiment and print its tables."""
     if args.experiment == "real-robot":
         return run_real_robot_command(args)
+    if args.experiment == "select":
+        return run_select_command(args)
     from edgeparts.sim.experiment import CONFIGS, ExperimentConfig, dynamic_check, run_paper_sim
     from edgeparts.sim.simulate import SimSettings
 
@@ -247,7 +317,7 @@ def run(args: argparse.Namespace) -> int:
     if args.rrd is not None and not args.rrd.parent.is_dir():
         msg = f"Cannot write --rrd {args.rrd}: folder {args.rrd.parent} does not exist."
         raise InputError(msg)
-    names = args.configs or list(CONFIGS)
+    names = args.configs or list(DEFAULT_CONFIGS)
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
         msg = f"Unknown --configs {', '.join(unknown)}; valid ones are {', '.join(CONFIGS)}."
