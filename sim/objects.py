@@ -371,7 +371,7 @@ def goblet(*, segments: int = 48) -> Mesh:
 
 
 def wine_glass(*, segments: int = 48) -> Mesh:
-    """A wine glass: a bowl 100 mm wide with 2.5 mm walls narrowing to a 76 mm rim, a 9.6 mm
+    """A wine glass: a bowl 100 mm wide with 3 mm walls narrowing to a 76 mm rim, a 9.6 mm
     stem, an 80 mm foot; 184 mm tall (the proportions of GraspIt's ``glass.iv``).
 
     The bowl's lower half is a sphere of radius 50 mm centred on the axis at z = 110 mm
@@ -388,19 +388,19 @@ def wine_glass(*, segments: int = 48) -> Mesh:
     p0 = math.asin(4.8 / 50.0)
     pr = math.pi - math.asin(38.0 / 50.0)  # the outer rim, on the upper ellipse
     z_rim = cz - az * math.cos(pr)
-    qi = math.pi - math.asin(35.5 / 47.5)  # the inner rim, at the same height
+    qi = math.pi - math.asin(35.0 / 47.0)  # the inner rim, at the same height
     az_in = (z_rim - cz) / -math.cos(qi)
-    q0 = math.asin(2.0 / 47.5)
+    q0 = math.asin(2.0 / 47.0)
     profile = _profile(
         [[0, 0], [38, 0]],
         _arc((38, 1.5), 1.5, -math.pi / 2, math.pi / 2, 5),
         np.array([[8.0, 8.0], [4.8, 14.0]]),
         _ellipse(0, cz, 50, 50, p0, math.pi / 2, 10),
         _ellipse(0, cz, 50, az, math.pi / 2, pr, 8)[1:],
-        _arc((36.75, z_rim), 1.25, 0.0, math.pi, 6),
-        _ellipse(0, cz, 47.5, az_in, qi, math.pi / 2, 8),
-        _ellipse(0, cz, 47.5, 47.5, math.pi / 2, q0, 10)[1:],
-        [[0, cz - 47.5]],
+        _arc((36.5, z_rim), 1.5, 0.0, math.pi, 6),
+        _ellipse(0, cz, 47, az_in, qi, math.pi / 2, 8),
+        _ellipse(0, cz, 47, 47, math.pi / 2, q0, 10)[1:],
+        [[0, cz - 47]],
     )
     return Mesh("wine_glass", *_revolve(profile, segments))
 
