@@ -140,7 +140,11 @@ class TransferConfig:
 #: with which kernel it sampled; its own, 5 mm / 0.3 rad, spoils most force-closure grasps).
 PAPER = TransferConfig("paper")
 
-_UPRIGHT = AlignmentOptions(n_modes=24, n_refine=32, max_tilt=math.radians(30.0))
+
+def _alignment(max_tilt_deg: float | None) -> AlignmentOptions:
+    if max_tilt_deg is None:
+        return AlignmentOptions()
+    return AlignmentOptions(n_modes=24, n_refine=32, max_tilt=math.radians(max_tilt_deg))
 
 
 def _candidate(
@@ -149,7 +153,7 @@ def _candidate(
     c: float,
     rank_bandwidth: tuple[float, float] | None,
     sample: tuple[float, float],
-    upright: bool,
+    max_tilt_deg: float | None,
 ) -> TransferConfig:
     return TransferConfig(
         name,
@@ -157,29 +161,36 @@ def _candidate(
             c=c,
             poses=PoseSource.parse(poses),
             bandwidth=rank_bandwidth,
-            alignment=_UPRIGHT if upright else AlignmentOptions(),
+            alignment=_alignment(max_tilt_deg),
         ),
         sample,
     )
 
 
+_FINE, _MID = (0.002, 0.03), (0.003, 0.1)  # ranking kernels (metres, radians)
+_SHARP, _PAPER_SAMPLE = (0.001, 0.015), (0.002, 0.03)  # execution kernels
+
 #: The candidates of the nested leave-one-out selection (:mod:`edgeparts.sim.selection`),
-#: fixed before any of them was executed: the paper's method, then the remedies of issue 14
-#: one by one and together: alignments at the modes of q (the paper's c -> infinity limit)
-#: or from q^c at c = 50; 24 modes with an upright prior (30 deg, kept on evidence); a
-#: ranking kernel that sees 1-2 mm / 1-2 deg (2 mm, 0.05 rad) or 3 mm / 0.1 rad; narrower
-#: execution kernels (1 mm, 0.015 rad).
+#: fixed before the selection executed any of them: the paper's method, then the remedies
+#: of issue 14 one by one and together: alignments at the modes of q (the paper's
+#: c -> infinity limit, per mode) or from q^c at c = 50; 24 modes with an upright prior
+#: that keeps the part's z axis within 30 deg ("upright") or 10 deg ("level") of the
+#: object's, tilted modes kept only on evidence; a ranking kernel that sees 1-2 mm and
+#: 1-2 deg (2 mm, 0.03 rad: "fine") or 3 mm, 0.1 rad ("mid"); a narrower execution kernel
+#: (1 mm, 0.015 rad: "sharp"). The "level" candidates were added after the decomposition
+#: of the paper's configuration on seed 0 (docs/simulation.md).
 CANDIDATES: dict[str, TransferConfig] = {
     c.name: c
     for c in (
         PAPER,
-        _candidate("modes", "modes", 5.0, None, (0.002, 0.03), False),
-        _candidate("modes-upright", "modes", 5.0, None, (0.002, 0.03), True),
-        _candidate("modes-upright-fine", "modes", 5.0, (0.002, 0.05), (0.002, 0.03), True),
-        _candidate("modes-upright-fine-sharp", "modes", 5.0, (0.002, 0.05), (0.001, 0.015), True),
-        _candidate("modes-upright-mid-sharp", "modes", 5.0, (0.003, 0.1), (0.001, 0.015), True),
-        _candidate("c50-upright-fine-sharp", "sampled", 50.0, (0.002, 0.05), (0.001, 0.015), True),
-        _candidate("modes-upright-sharp", "modes", 5.0, None, (0.001, 0.015), True),
+        _candidate("modes", "modes", 5.0, None, _PAPER_SAMPLE, None),
+        _candidate("modes-upright", "modes", 5.0, None, _PAPER_SAMPLE, 30.0),
+        _candidate("modes-upright-sharp", "modes", 5.0, None, _SHARP, 30.0),
+        _candidate("modes-upright-fine-sharp", "modes", 5.0, _FINE, _SHARP, 30.0),
+        _candidate("modes-level-sharp", "modes", 5.0, None, _SHARP, 10.0),
+        _candidate("modes-level-fine-sharp", "modes", 5.0, _FINE, _SHARP, 10.0),
+        _candidate("modes-level-mid-sharp", "modes", 5.0, _MID, _SHARP, 10.0),
+        _candidate("c50-level-fine-sharp", "sampled", 50.0, _FINE, _SHARP, 10.0),
     )
 }
 
