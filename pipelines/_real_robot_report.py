@@ -204,15 +204,23 @@ def _report(
         )
         + f". Scoring took {result['wall_time_s']:.1f} s with {p['workers']} worker(s).",
         "",
+        _settings_line(p),
+        "",
         "| object | from | visual points | grasps | diameter (mm) | grasp kernel (mm, deg) |",
         "|---|---|---|---|---|---|",
     ]
     for name, info in result["objects"].items():
         h, sigma = info["own_grasp_bandwidth"]
+        source = f"{info['input']['kind']}: `{info['input']['path']}`"
+        made = info["input"].get("recording")
+        if made:
+            source += (
+                f" (simulated by edgeparts.sim.recorder: {made['trials']} trials, "
+                f"{made['successes']} successful, seed {made['seed']})"
+            )
         lines.append(
-            f"| {name} | {info['input']['kind']}: `{info['input']['path']}` | {info['points']} | "
-            f"{info['grasps']} | {info['diameter_mm']:.1f} | {1e3 * h:.1f}, "
-            f"{math.degrees(sigma):.1f} |"
+            f"| {name} | {source} | {info['points']} | {info['grasps']} | "
+            f"{info['diameter_mm']:.1f} | {1e3 * h:.1f}, {math.degrees(sigma):.1f} |"
         )
     lines += [
         "",
@@ -261,6 +269,33 @@ def _report(
         "",
     ]
     return "\n".join(lines)
+
+
+def _settings_line(p: dict[str, Any]) -> str:
+    """One sentence on the transfer settings (:class:`edgeparts.parts.TransferSettings`)."""
+    t = p["transfer_settings"]
+    name = p.get("settings_name") or "the paper's (TransferSettings defaults)"
+    poses = (
+        "h_o from the modes of q"
+        if t["poses"] == "modes"
+        else f"h_o from {t['n_poses']} alignments sampled from q^c"
+    )
+    kernel = (
+        "f compares h_o and g_o with the grasp kernels"
+        if t["bandwidth"] is None
+        else f"f compares them with a {1e3 * t['bandwidth'][0]:.1f} mm / "
+        f"{math.degrees(t['bandwidth'][1]):.1f} deg kernel"
+    )
+    a = t["alignment"]
+    tilt = (
+        "no upright prior"
+        if a["max_tilt"] is None
+        else f"an upright prior of {math.degrees(a['max_tilt']):.0f} deg"
+    )
+    return (
+        f"Transfer settings: {name}; {poses}; {kernel}; alignment search with "
+        f"{a['n_modes']} modes, {a['n_refine']} refined hypotheses, {tilt}."
+    )
 
 
 def _best_phrase(parts: ScoredParts) -> str:

@@ -9,9 +9,12 @@ measured on the other object: m(p, {knife, pan}) = f(p, knife) for a pan part an
 for a knife part (Eq. 8-11, :func:`edgeparts.parts.part_generality`), and plotted against
 the diameter of the part's bounding sphere (Fig. 11).
 
+- :func:`record_explorations` records (or reuses) simulated explorations of the pan and
+  the knife of any length (:mod:`edgeparts.sim.recorder`), for :func:`load_object`.
 - :func:`load_object` reads a model file (``.npz``) or ingests a recording.
-- :func:`score_parts` cuts and scores the parts of both objects, in parallel; each part has
-  its own seed, so the scores do not depend on the number of workers.
+- :func:`score_parts` cuts and scores the parts of both objects, in parallel, with any
+  :class:`edgeparts.parts.TransferSettings` (default: the paper's); each part has its own
+  seed, so the scores do not depend on the number of workers.
 - :func:`interior_optimum` tests whether generality peaks at an intermediate part size.
 - :func:`plot_fig11` draws Fig. 11 with the binned medians of the test.
 - :func:`run_real_robot` does all of it and writes CSV tables, Fig. 11-13, a Markdown
@@ -24,14 +27,16 @@ seed per part. The candidates and scores of n parts are thus the first n of any 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,13 +55,18 @@ from edgeparts.parts import (
     part_generality,
 )
 
+if TYPE_CHECKING:
+    from edgeparts.sim.recorder import ExplorationSettings
+
 __all__ = [
     "PAPER",
+    "RECORDING_SCHEMA",
     "OptimumTest",
     "ScoredParts",
     "interior_optimum",
     "load_object",
     "plot_fig11",
+    "record_explorations",
     "run_real_robot",
     "score_parts",
     "with_grasp_bandwidth",
@@ -85,6 +95,12 @@ CSV_COLUMNS = (
 )
 
 _RECORDING_SUFFIXES = (".bag", ".mcap", ".db3")
+
+#: Schema of the provenance file written beside each recording by :func:`record_explorations`.
+RECORDING_SCHEMA = "edgeparts.real_robot.recording"
+
+# The two explorations and their storage: the suffixes of the sample recordings.
+_EXPLORATIONS = (("pan", ".bag"), ("knife", ".mcap"))
 
 
 # -- inputs -------------------------------------------------------------------------------
@@ -141,6 +157,181 @@ def load_object(
         f"folder), got {p}."
     )
     raise InputError(msg)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _stale_reason(path: Path, meta_path: Path, expected: dict[str, Any]) -> str | None:
+    """Why the recording at ``path`` cannot be reused (None: it can)."""
+    from edgeparts.sim.recorder import truth_path
+
+    if not path.is_file():
+        return "no recording yet"
+    if not truth_path(path).is_file():
+        return f"its ground truth {truth_path(path).name} is missing"
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return f"it has no provenance file {meta_path.name}"
+    except (OSError, ValueError) as err:
+        return f"its provenance file {meta_path.name} is unreadable ({err})"
+    if not isinstance(meta, dict):
+        return f"its provenance file {meta_path.name} is not a JSON object"
+    for key, value in expected.items():
+        if meta.get(key) != value:
+            if key == "code":
+                return "the recorder's code changed since it was made (another code_fingerprint)"
+            if key == "settings":
+                return "its provenance records other exploration settings"
+            return f"its provenance has another {key!r}: {meta.get(key)!r}, not {value!r}"
+    if meta.get("bytes") != path.stat().st_size or meta.get("sha256") != _sha256(path):
+        return "the file changed after it was recorded"
+    if meta.get("truth_sha256") != _sha256(truth_path(path)):
+        return f"its ground truth {truth_path(path).name} changed after it was recorded"
+    return None
+
+
+def record_explorations(
+    folder: str | Path,
+    n_trials: int,
+    *,
+    seed: int = 0,
+    settings: ExplorationSettings | None = None,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, tuple[Path, dict[str, Any]]]:
+    """Simulated explorations of the pan and the knife with ``n_trials`` trials each.
+
+    Each is recorded by :func:`edgeparts.sim.recorder.record_exploration` with ``settings``
+    (default: :class:`~edgeparts.sim.recorder.ExplorationSettings`) but ``n_trials``, the
+    formats of the sample recordings (``pan-t{N}-s{SEED}.bag``: ROS 1, raw images;
+    ``knife-t{N}-s{SEED}.mcap``: ROS 2 MCAP, PNG images) and the generator
+    :func:`~edgeparts.sim.recorder.exploration_rng` (``[seed, 0]`` for the pan, ``[seed, 1]``
+    for the knife: with 20 trials and seed 0 they are ``sample_data/pan.bag`` and
+    ``sample_data/knife.mcap``). A provenance file ``<stem>.json`` beside each recording
+    holds the object, trials, seed, settings, the recorder's code fingerprint
+    (:func:`~edgeparts.sim.recorder.code_fingerprint`), the recording's size and SHA-256,
+    its ground truth's SHA-256, the successes and the wall time. A recording already in
+    ``folder`` is reused only when its provenance agrees on every one of these; otherwise
+    it is recorded again (and ``log`` says why).
+
+    Parameters
+    ----------
+    folder : str or Path
+        Created if missing.
+    n_trials : int
+        Grasp trials per object, >= 1 (the sample recordings: 20).
+    seed : int
+        >= 0.
+    settings : ExplorationSettings, optional
+        The exploration; its ``n_trials`` and storage formats are replaced.
+    progress : bool
+        A progress bar per recording on stderr (views and trials).
+    log : callable, optional
+        Called with one line per recording: reused, or recorded and how long it took.
+
+    Returns
+    -------
+    dict of str to (Path, dict)
+        By role ("pan", "knife"): the recording and its provenance.
+
+    Raises
+    ------
+    InputError
+        ``n_trials`` < 1, a negative seed, settings that are not ExplorationSettings, or a
+        folder that cannot be written.
+    """
+    from edgeparts.sim.recorder import (
+        ExplorationSettings,
+        code_fingerprint,
+        exploration_rng,
+        record_exploration,
+        storage_formats,
+        truth_path,
+    )
+
+    if isinstance(n_trials, bool) or not isinstance(n_trials, int) or n_trials < 1:
+        msg = f"Expected the number of trials per object to be an integer >= 1, got {n_trials!r}."
+        raise InputError(msg)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        msg = f"Expected the seed to be an integer >= 0, got {seed!r}."
+        raise InputError(msg)
+    if settings is None:
+        settings = ExplorationSettings()
+    if not isinstance(settings, ExplorationSettings):
+        msg = f"Expected settings to be an ExplorationSettings, got {type(settings).__name__}."
+        raise InputError(msg)
+    out = Path(folder)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        msg = f"Cannot create the recordings folder {out}: {err.strerror or err}."
+        raise InputError(msg) from err
+    fingerprint = code_fingerprint()
+    found: dict[str, tuple[Path, dict[str, Any]]] = {}
+    for role, suffix in _EXPLORATIONS:
+        path = out / f"{role}-t{n_trials}-s{seed}{suffix}"
+        meta_path = path.with_suffix(".json")
+        chosen = replace(settings, n_trials=n_trials, **storage_formats(path))
+        expected = {
+            "schema": RECORDING_SCHEMA,
+            "object": role,
+            "trials": n_trials,
+            "seed": seed,
+            "settings": json.loads(json.dumps(chosen.as_dict())),
+            "code": fingerprint,
+        }
+        reason = _stale_reason(path, meta_path, expected)
+        if reason is None:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            if log is not None:
+                log(f"{role}: reusing {path} ({n_trials} trials, {meta['successes']} successful)")
+            found[role] = (path, meta)
+            continue
+        if log is not None:
+            log(f"{role}: recording {n_trials} trials into {path} ({reason})")
+        started = time.perf_counter()
+        meta_path.unlink(missing_ok=True)
+        rng = exploration_rng(role, seed)
+        entropy = rng.bit_generator.seed_seq.entropy  # type: ignore[attr-defined]
+        try:
+            truth = record_exploration(
+                path,
+                role,
+                rng,
+                settings=chosen,
+                progress=f"recording {role}" if progress else None,
+                overwrite=True,
+            )
+        except OSError as err:
+            msg = f"Cannot write the recording {path}: {err.strerror or err}."
+            raise InputError(msg) from err
+        seconds = time.perf_counter() - started
+        meta = {
+            **expected,
+            "rng": f"numpy.random.default_rng({list(entropy)})",
+            "recording": path.name,
+            "truth": truth_path(path).name,
+            "bytes": path.stat().st_size,
+            "sha256": _sha256(path),
+            "truth_sha256": _sha256(truth_path(path)),
+            "successes": int(truth.trial_success.sum()),
+            "wall_time_s": round(seconds, 1),
+        }
+        write_text_atomic(meta_path, json.dumps(meta, indent=2) + "\n")
+        if log is not None:
+            log(
+                f"{role}: recorded {path} in {seconds:.0f} s ({meta['successes']} of "
+                f"{n_trials} trials successful)"
+            )
+        found[role] = (path, meta)
+    return found
 
 
 def with_grasp_bandwidth(model: ObjectModel, bandwidth: tuple[float, float]) -> ObjectModel:
@@ -265,7 +456,7 @@ class ScoredParts:
 
 @dataclass(frozen=True)
 class _Settings:
-    c: float
+    transfer: TransferSettings
     n_samples: int
     min_points: int
 
@@ -282,7 +473,7 @@ def _score_task(
     value, err, _ = part_generality(
         part,
         library,
-        settings=TransferSettings(c=settings.c),
+        settings=settings.transfer,
         n_samples=settings.n_samples,
         rng=np.random.default_rng(seed),
     )
@@ -312,6 +503,24 @@ def _candidates(
     return [CandidateSpec(0, s.centre, s.radius) for s in specs], rejected
 
 
+def _transfer_settings(settings: object, c: object) -> TransferSettings:
+    """``settings`` (default: the paper's) with the exponent ``c`` if one is given."""
+    if settings is None:
+        settings = TransferSettings()
+    if not isinstance(settings, TransferSettings):
+        msg = (
+            "Expected settings to be an edgeparts.parts.TransferSettings, "
+            f"got {type(settings).__name__}."
+        )
+        raise InputError(msg)
+    if c is None:
+        return settings
+    if isinstance(c, bool) or not (isinstance(c, int | float) and c > 0 and math.isfinite(c)):
+        msg = f"Expected the exponent c to be a number > 0, got {c!r}."
+        raise InputError(msg)
+    return replace(settings, c=float(c))
+
+
 def score_parts(
     pan: ObjectModel,
     knife: ObjectModel,
@@ -319,7 +528,8 @@ def score_parts(
     n_parts: int = 100,
     seed: int = 0,
     n_samples: int = 4000,
-    c: float = 5.0,
+    c: float | None = None,
+    settings: TransferSettings | None = None,
     min_points: int = 20,
     workers: int = 1,
     scheduler: Any = None,
@@ -336,8 +546,11 @@ def score_parts(
     seed : int
     n_samples : int
         Monte Carlo samples of each Bhattacharyya coefficient (Eq. 10).
-    c : float
-        Exponent of Eq. 7 (the paper: 5).
+    c : float, optional
+        Exponent of Eq. 7, > 0; default: that of ``settings`` (the paper: 5).
+    settings : TransferSettings, optional
+        How alignments become h_o and with which kernel f compares it with g_o
+        (:class:`edgeparts.parts.TransferSettings`); default: the paper's.
     min_points : int
         Fewest visual points of a part.
     workers : int
@@ -356,9 +569,7 @@ def score_parts(
     if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 2:
         msg = f"Expected n_samples to be an integer >= 2, got {n_samples!r}."
         raise InputError(msg)
-    if not (isinstance(c, int | float) and c > 0 and math.isfinite(c)):
-        msg = f"Expected the exponent c to be a number > 0, got {c!r}."
-        raise InputError(msg)
+    transfer = _transfer_settings(settings, c)
     library = ObjectLibrary([pan, knife]).check_learnable()
     seeds = _object_seeds(seed, n)
     specs: list[CandidateSpec] = []
@@ -367,11 +578,11 @@ def score_parts(
         got, rejected = _candidates(model, n, np.random.default_rng(cand_seed), min_points)
         specs += [CandidateSpec(oi, s.centre, s.radius) for s in got]
         rejections.append(rejected)
-    settings = _Settings(c=float(c), n_samples=int(n_samples), min_points=int(min_points))
+    shared = _Settings(transfer=transfer, n_samples=int(n_samples), min_points=int(min_points))
     results = run_tasks(
         _score_task,
         specs,
-        shared=(library, settings),
+        shared=(library, shared),
         seeds=seeds[0][1] + seeds[1][1],
         workers=workers,
         scheduler=scheduler,
@@ -562,6 +773,16 @@ def interior_optimum(
 # -- figures ------------------------------------------------------------------------------
 
 
+def _check_creatable(folder: Path) -> None:
+    """Raise now, before any work, if ``folder`` can neither be found nor created."""
+    ancestor = folder.absolute()
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir() or not os.access(ancestor, os.W_OK | os.X_OK):
+        msg = f"Cannot create the output folder {folder}: {ancestor} is not a writable folder."
+        raise InputError(msg)
+
+
 def run_real_robot(
     pan: ObjectModel,
     knife: ObjectModel,
@@ -570,7 +791,9 @@ def run_real_robot(
     n_parts: int = 100,
     seed: int = 0,
     n_samples: int = 4000,
-    c: float = 5.0,
+    c: float | None = None,
+    settings: TransferSettings | None = None,
+    settings_name: str | None = None,
     min_points: int = 20,
     bins: int = 5,
     n_boot: int = 1000,
@@ -597,8 +820,11 @@ def run_real_robot(
     pan, knife : ObjectModel
         The first and the second object (named as they are; the files keep the roles).
     output_dir : str or Path
-    n_parts, seed, n_samples, c, min_points, workers, scheduler, progress
+    n_parts, seed, n_samples, c, settings, min_points, workers, scheduler, progress
         See :func:`score_parts`.
+    settings_name : str, optional
+        What to call ``settings`` in the report (e.g. a name of
+        :data:`edgeparts.sim.experiment.CONFIGS`).
     bins, n_boot : int
         See :func:`interior_optimum` (its bootstrap is seeded from ``seed``).
     top : int
@@ -623,10 +849,12 @@ def run_real_robot(
     if out.exists() and not out.is_dir():
         msg = f"Expected output_dir to be a folder, but {out} is a file."
         raise InputError(msg)
+    _check_creatable(out)
     if rrd is not None and not Path(rrd).parent.is_dir():
         msg = f"Cannot write the rerun recording {rrd}: folder {Path(rrd).parent} does not exist."
         raise InputError(msg)
     n = _check_inputs(pan, knife, n_parts)
+    transfer = _transfer_settings(settings, c)
     if isinstance(top, bool) or not isinstance(top, int) or top < 1:
         msg = f"Expected top to be an integer >= 1, got {top!r}."
         raise InputError(msg)
@@ -644,7 +872,7 @@ def run_real_robot(
         n_parts=n,
         seed=seed,
         n_samples=n_samples,
-        c=c,
+        settings=transfer,
         min_points=min_points,
         workers=workers,
         scheduler=scheduler,
@@ -672,7 +900,9 @@ def run_real_robot(
             "n_parts": n,
             "seed": int(seed),
             "n_samples": int(n_samples),
-            "c": float(c),
+            "c": transfer.c,
+            "settings_name": settings_name,
+            "transfer_settings": transfer.as_dict(),
             "min_points": int(min_points),
             "bins": min(bins, n),
             "n_boot": int(n_boot),
@@ -681,7 +911,6 @@ def run_real_robot(
             if grasp_bandwidth is None
             else list(map(float, grasp_bandwidth)),
             "candidate_rules": "Sec. IV-A via edgeparts.parts.generate_candidates",
-            "alignment": "edgeparts.pose.AlignmentOptions() defaults",
         },
         "seeds": {
             "scheme": (
@@ -739,7 +968,7 @@ def run_real_robot(
     )
     write_text_atomic(out / "real_robot.json", json.dumps(result, indent=2) + "\n")
     if rrd is not None:
-        key = {"experiment": "real-robot", **result["parameters"], "c": float(c)}
+        key = {"experiment": "real-robot", **result["parameters"]}
         _record(Path(rrd), pan, knife, scored, key)
     return result
 

@@ -43,9 +43,13 @@ all before the first start.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import hashlib
+import importlib
 import math
 import os
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -70,11 +74,15 @@ from edgeparts.sim._recorder_truth import (
 from edgeparts.sim.objects import OBJECTS
 
 __all__ = [
+    "RECORDING_SOURCES",
     "ExplorationSettings",
     "GroundTruth",
     "Oracle",
+    "code_fingerprint",
+    "exploration_rng",
     "read_truth",
     "record_exploration",
+    "storage_formats",
     "truth_path",
     "write_sample_data",
 ]
@@ -175,6 +183,154 @@ def record_exploration(
     return truth
 
 
+#: Per object, the second word of its recordings' seed ``[seed, stream]``: the sample
+#: data's order first (pan 0, knife 1, mug 2), so that :func:`exploration_rng` gives a
+#: recording of the sample data for the sample data's seed.
+#: An object added later gets the CRC-32 of its name.
+_STREAMS: dict[str, int] = {
+    "pan": 0,
+    "knife": 1,
+    "mug": 2,
+    "goblet": 3,
+    "teapot": 4,
+    "wine_glass": 5,
+}
+
+
+def exploration_rng(object_name: str, seed: int) -> np.random.Generator:
+    """The generator of a recording of ``object_name`` made with ``seed``.
+
+    ``numpy.random.default_rng([seed, stream])``, the stream fixed per object (pan 0,
+    knife 1, mug 2, goblet 3, teapot 4, wine_glass 5): the rule of
+    :func:`write_sample_data`, so ``edgeparts generate recording pan -o pan.bag --seed 0``
+    (default settings) repeats ``sample_data/pan.bag``, and two objects recorded with one
+    seed get independent streams.
+
+    Parameters
+    ----------
+    object_name : str
+        One of :data:`edgeparts.sim.objects.OBJECTS`.
+    seed : int
+        >= 0.
+
+    Returns
+    -------
+    numpy.random.Generator
+    """
+    if object_name not in OBJECTS:
+        valid = ", ".join(repr(k) for k in OBJECTS)
+        msg = f"Unknown object {object_name!r}; valid objects are {valid}."
+        raise InputError(msg)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        msg = f"Expected the seed to be an integer >= 0, got {seed!r}."
+        raise InputError(msg)
+    stream = _STREAMS.get(object_name, zlib.crc32(object_name.encode()))
+    return np.random.default_rng([int(seed), stream])
+
+
+def storage_formats(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The image, outcome and compression settings of the sample recording of ``path``'s kind.
+
+    ``.bag``: raw images, bz2 chunks, outcome messages (as ``sample_data/pan.bag``);
+    ``.mcap``: PNG images, JSON outcomes (``knife.mcap``); ``.db3``: JPEG images (quality
+    95), outcome messages (``mug.db3``).
+
+    Parameters
+    ----------
+    path : path-like
+        A recording path; only its suffix matters.
+
+    Returns
+    -------
+    dict
+        :class:`ExplorationSettings` field overrides.
+
+    Raises
+    ------
+    InputError
+        Any other suffix.
+    """
+    suffix = Path(path).suffix.lower()
+    for name, _obj, over in _SAMPLES:
+        if Path(name).suffix == suffix:
+            return dict(over)
+    msg = (
+        f"Cannot infer the storage of {Path(path)} from its suffix; expected .bag (ROS 1), "
+        ".mcap or .db3 (ROS 2)."
+    )
+    raise InputError(msg)
+
+
+#: The modules that decide what a recording holds: the recorder, the objects and their
+#: scenes, the hand, grasp execution, epsilon, the lift test and the renderer.
+RECORDING_SOURCES: tuple[str, ...] = tuple(
+    f"edgeparts.sim.{name}"
+    for name in (
+        "recorder",
+        "_recorder_run",
+        "_recorder_settings",
+        "_recorder_sim",
+        "_recorder_truth",
+        "objects",
+        "scenes",
+        "textures",
+        "surface",
+        "hand",
+        "grasping",
+        "quality",
+        "dynamics",
+        "render",
+        "simulate",
+    )
+)
+
+
+def _code_text(source: str) -> str:
+    """``source`` as its syntax tree without docstrings: comments, docstrings and layout do
+    not count, every statement and constant does."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            first = body[0] if body else None
+            if (
+                isinstance(first, ast.Expr)
+                and isinstance(first.value, ast.Constant)
+                and isinstance(first.value.value, str)
+            ):
+                node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+
+
+def code_fingerprint() -> str:
+    """A SHA-256 (hex) of the code of :data:`RECORDING_SOURCES` and PyBullet's version.
+
+    Two recordings with the same object, settings and seed are the same when this agrees;
+    when it differs, the code that simulates them changed. Each module counts as its syntax
+    tree without docstrings (Python's ``ast.dump``), so comments, docstrings and formatting
+    do not change it; any other edit does, whether or not it changes a recording, and so
+    may another Python version (its ``ast`` can differ).
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
+    from importlib import metadata
+
+    digest = hashlib.sha256()
+    for name in RECORDING_SOURCES:
+        module = importlib.import_module(name)
+        file = getattr(module, "__file__", None)
+        if file is None:  # pragma: no cover - every listed module is a source file
+            msg = f"Cannot fingerprint {name}: it has no source file."
+            raise InputError(msg)
+        digest.update(name.encode())
+        digest.update(_code_text(Path(file).read_text(encoding="utf-8")).encode())
+    digest.update(f"pybullet {metadata.version('pybullet')}".encode())
+    return digest.hexdigest()
+
+
 # The sample recordings: (file name, object, settings overrides). One per storage, raw and
 # compressed images, the message and the JSON outcome.
 _SAMPLES: tuple[tuple[str, str, dict[str, Any]], ...] = (
@@ -210,8 +366,9 @@ def write_sample_data(
 
     ``pan.bag`` (ROS 1, raw images, bz2), ``knife.mcap`` (ROS 2 MCAP, PNG images, JSON
     outcomes) and ``mug.db3`` (ROS 2 SQLite, JPEG images), each recorded by
-    :func:`record_exploration` with the default :class:`ExplorationSettings` (8 survey
-    views, 16 trials) and its ``.truth.npz``; ``stereo_left.yaml`` / ``stereo_right.yaml``
+    :func:`record_exploration` with the default :class:`ExplorationSettings` (12 survey
+    views, 20 trials), the formats of :func:`storage_formats` and
+    :func:`exploration_rng`, and its ``.truth.npz``; ``stereo_left.yaml`` / ``stereo_right.yaml``
     (the rig's camera_info); ``README.md`` (what each file is, how it was made, sizes).
     Existing files of these names are replaced.
 
@@ -220,7 +377,8 @@ def write_sample_data(
     folder : path-like
         Created if missing.
     seed : int
-        Recording i uses ``numpy.random.default_rng([seed, i])``.
+        Recording i uses ``numpy.random.default_rng([seed, i])`` (pan 0, knife 1, mug 2:
+        :func:`exploration_rng`).
     progress : bool or str, optional
         Per-recording progress bars on stderr (True), their descriptions prefixed by the
         string if one is given.
@@ -238,13 +396,13 @@ def write_sample_data(
     written: list[Path] = []
     rows = []
     base = ExplorationSettings()
-    for i, (name, obj, over) in enumerate(_SAMPLES):
+    for name, obj, over in _SAMPLES:
         settings = dataclasses.replace(base, **over)
         desc = name if progress is True else (f"{progress} {name}" if progress else None)
         truth = record_exploration(
             out / name,
             obj,
-            np.random.default_rng([seed, i]),
+            exploration_rng(obj, seed),
             settings=settings,
             progress=desc,
             overwrite=True,
@@ -275,13 +433,17 @@ def _readme(out: Path, rows: list, seed: int, base: ExplorationSettings) -> str:
     lines = [
         "# sample_data: simulated robot explorations in the edgeparts recording contract",
         "",
-        "Every file here is generated; regenerate them all (about 1.5 minutes on 2 cores) with",
+        "Every file here is generated; regenerate them all (about 2 minutes on 2 cores) with",
         "",
         "```",
         f"edgeparts generate sample-data -o sample_data --seed {seed}",
         "```",
         "",
-        "which calls `edgeparts.sim.recorder.write_sample_data`. Each recording is a",
+        "which calls `edgeparts.sim.recorder.write_sample_data`. One recording of any length,",
+        "in the formats of the sample recording with the same suffix, is",
+        "`edgeparts generate recording pan -o pan.bag --trials 200 --seed 0` (with "
+        f"`--trials {base.n_trials}",
+        f"--seed {seed}` it repeats `pan.bag` here). Each recording is a",
         "simulated robot exploring one object (`edgeparts.sim.recorder.record_exploration`,",
         "default `ExplorationSettings`): a stereo head surveys the object on a stand on a",
         f"table ({base.n_survey} views from around and above it, "
@@ -291,7 +453,8 @@ def _readme(out: Path, rows: list, seed: int, base: ExplorationSettings) -> str:
         "trial has one stereo view and one grasp: drawn by the surface-normal planner (on the",
         "pan and the knife: on the handle, the fingers closing across it; poses whose start",
         "or closed hand collides with the object, the table or the stand are re-drawn),",
-        "executed by the Barrett-like hand in PyBullet and judged by a dynamic lift-and-shake",
+        "executed by the simulated Barrett hand (`edgeparts.sim.hand`, GraspIt's geometry) in",
+        "PyBullet and judged by a dynamic lift-and-shake",
         "test (`edgeparts.sim.dynamics.lift_test`). The outcome's quality is Ferrari-Canny",
         "epsilon, which is about 0 for grasps on the thin handles (it is normalised by the",
         "object's largest radius), so it does not decide success here.",

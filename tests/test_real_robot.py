@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,15 +13,18 @@ from matplotlib.collections import PathCollection
 
 from edgeparts import io, testbed
 from edgeparts.errors import InputError
-from edgeparts.models import ObjectModel, bounding_sphere
-from edgeparts.parts import Rejection, cut_part
+from edgeparts.models import ObjectLibrary, ObjectModel, bounding_sphere
+from edgeparts.parts import Rejection, TransferSettings, cut_part, part_generality
 from edgeparts.pipelines.cli import main
 from edgeparts.pipelines.real_robot import (
     CSV_COLUMNS,
+    RECORDING_SCHEMA,
     interior_optimum,
     load_object,
     plot_fig11,
+    record_explorations,
     run_real_robot,
+    score_parts,
     with_grasp_bandwidth,
 )
 
@@ -232,6 +236,8 @@ def test_bad_inputs_raise_and_write_nothing(models, tmp_path):
     afile.write_text("x")
     with pytest.raises(InputError, match="is a file"):
         run_real_robot(pan, knife, afile, n_parts=2, **FAST)
+    with pytest.raises(InputError, match=r"Cannot create the output folder .*file\.txt is not a"):
+        run_real_robot(pan, knife, afile / "sub" / "out", n_parts=2, **FAST)
     with pytest.raises(InputError, match="does not exist"):
         load_object(tmp_path / "missing.bag")
     with pytest.raises(InputError, match=r"Expected an object model \(.npz\) or a recording"):
@@ -276,3 +282,207 @@ def test_load_object_ingests_a_recording_like_the_ingest_command(tmp_path):
     same = ingest(path, rng=np.random.default_rng(np.random.SeedSequence([3, 6]))).model
     np.testing.assert_array_equal(model.visual.positions_, same.visual.positions_)
     assert model.n_grasps == same.n_grasps
+
+
+def _scores(parts) -> list[float]:
+    return [rp.generality for rp in parts[0].ranked + parts[1].ranked]
+
+
+def test_transfer_settings_reach_every_part(models):
+    """score_parts scores each part with part_generality, the given TransferSettings and the
+    part's own seed; c overrides the settings' exponent."""
+    pan, knife = models
+    kw = {"n_parts": 2, "seed": 0, "n_samples": 200, "progress": None}
+    paper = score_parts(pan, knife, **kw)
+    assert _scores(score_parts(pan, knife, settings=TransferSettings(), **kw)) == _scores(paper)
+    assert _scores(score_parts(pan, knife, c=7.0, **kw)) == _scores(
+        score_parts(pan, knife, settings=TransferSettings(c=7.0), **kw)
+    )
+    modes = TransferSettings(poses="modes", bandwidth=(0.01, 0.4))
+    got = score_parts(pan, knife, settings=modes, **kw)
+    assert _scores(got) != _scores(paper)
+    # The reference: the core's m(p, L) with the documented seed of the knife's first part.
+    knife_seq = np.random.SeedSequence(0).spawn(2)[1]
+    first = knife_seq.spawn(2)[1].spawn(2)[0]
+    rp = got[1].ranked[0]
+    value, err, per = part_generality(
+        rp.part,
+        ObjectLibrary([pan, knife]),
+        settings=modes,
+        n_samples=200,
+        rng=np.random.default_rng(first),
+    )
+    assert (rp.generality, rp.stderr) == (value, err)
+    assert set(per) == {pan.name}
+    with pytest.raises(InputError, match="exponent c to be a number > 0, got 0"):
+        score_parts(pan, knife, c=0, **kw)
+    with pytest.raises(InputError, match="TransferSettings, got dict"):
+        score_parts(pan, knife, settings={"c": 5.0}, **kw)  # type: ignore[arg-type]
+
+
+def test_cli_settings_by_name(models, tmp_path, capsys):
+    from edgeparts.pose import AlignmentOptions
+    from edgeparts.sim.experiment import CONFIGS
+
+    paths = [io.save_model(tmp_path / f"{m.name}.npz", m) for m in models]
+    argv = ["experiment", "real-robot", "--pan", str(paths[0]), "--knife", str(paths[1])]
+    argv += ["--parts", "3", "--samples", "200", "--seed", "0"]
+    assert main([*argv, "-o", str(tmp_path / "a"), "--settings", "modes-upright-sharp"]) == 0
+    assert "assumes z-up object frames" in capsys.readouterr().err
+    kept = json.loads((tmp_path / "a" / "real_robot.json").read_text())["parameters"]
+    assert kept["settings_name"] == "modes-upright-sharp"
+    assert kept["transfer_settings"] == CONFIGS["modes-upright-sharp"].settings.as_dict()
+    argv += ["-o", str(tmp_path / "b"), "--settings", "modes-upright-sharp"]
+    assert main([*argv, "--default-alignment", "--c", "3"]) == 0
+    out = tmp_path / "b"
+    params = json.loads((out / "real_robot.json").read_text())["parameters"]
+    assert params["settings_name"] == "modes-upright-sharp (alignment: AlignmentOptions())"
+    assert params["c"] == 3.0
+    assert params["transfer_settings"]["poses"] == "modes"
+    assert params["transfer_settings"]["alignment"] == TransferSettings().as_dict()["alignment"]
+    assert params["transfer_settings"]["alignment"]["n_modes"] == AlignmentOptions().n_modes
+    report = (out / "real_robot.md").read_text()
+    assert "h_o from the modes of q" in report
+    assert "no upright prior" in report
+
+
+# Small and fast explorations: quarter-size images, two survey views.
+def _tiny():
+    from edgeparts.sim.recorder import ExplorationSettings
+    from edgeparts.sim.render import StereoRender
+
+    rig = StereoRender(width=320, height=240, fx=325.0, supersample=1)
+    return ExplorationSettings(n_survey=2, rig=rig, segments=32)
+
+
+def test_record_explorations_reuses_only_what_matches(tmp_path):
+    from edgeparts.sim.recorder import (
+        code_fingerprint,
+        exploration_rng,
+        read_truth,
+        record_exploration,
+        storage_formats,
+        truth_path,
+    )
+
+    tiny, lines = _tiny(), []
+    found = record_explorations(tmp_path, 2, seed=3, settings=tiny, log=lines.append)
+    assert list(found) == ["pan", "knife"]
+    assert [p.name for p, _ in found.values()] == ["pan-t2-s3.bag", "knife-t2-s3.mcap"]
+    assert [line.split(" ")[:2] for line in lines] == [
+        ["pan:", "recording"],
+        ["pan:", "recorded"],
+        ["knife:", "recording"],
+        ["knife:", "recorded"],
+    ]
+    assert lines[0].endswith("(no recording yet)")
+    for role, (path, meta) in found.items():
+        truth = read_truth(truth_path(path))
+        assert truth.header["object"] == role
+        assert truth.n_trials == 2
+        assert meta == json.loads(path.with_suffix(".json").read_text())
+        assert meta["schema"] == RECORDING_SCHEMA
+        assert (meta["object"], meta["trials"], meta["seed"]) == (role, 2, 3)
+        assert meta["successes"] == int(truth.trial_success.sum())
+        assert meta["code"] == code_fingerprint()
+        assert meta["bytes"] == path.stat().st_size
+        assert truth.header["settings"] == meta["settings"]
+    # The knife is the exploration `record_exploration` makes with exploration_rng.
+    settings = replace(tiny, n_trials=2, **storage_formats("knife.mcap"))
+    again = record_exploration(
+        tmp_path / "direct.mcap", "knife", exploration_rng("knife", 3), settings=settings
+    )
+    knife_truth = read_truth(truth_path(found["knife"][0]))
+    for key, value in again.arrays().items():
+        np.testing.assert_array_equal(getattr(knife_truth, key), value, err_msg=key)
+    # Same trials, seed and settings: both reused, untouched.
+    stamps = {role: p.stat().st_mtime_ns for role, (p, _) in found.items()}
+    lines.clear()
+    assert record_explorations(tmp_path, 2, seed=3, settings=tiny, log=lines.append) == found
+    assert len(lines) == 2
+    assert all("reusing" in line for line in lines)
+    assert {role: p.stat().st_mtime_ns for role, (p, _) in found.items()} == stamps
+    # A provenance from other code, or a recording changed since: recorded again.
+    pan_meta = found["pan"][0].with_suffix(".json")
+    pan_meta.write_text(json.dumps({**found["pan"][1], "code": "0" * 64}))
+    knife = found["knife"][0]
+    knife.write_bytes(knife.read_bytes() + b"x")
+    lines.clear()
+    redone = record_explorations(tmp_path, 2, seed=3, settings=tiny, log=lines.append)
+    assert "the recorder's code changed" in lines[0]
+    assert "the file changed after it was recorded" in lines[2]
+    # The simulation is deterministic: the same files again.
+    assert redone["knife"][1]["sha256"] == found["knife"][1]["sha256"]
+    assert redone["knife"][1]["truth_sha256"] == found["knife"][1]["truth_sha256"]
+    assert redone["pan"][1]["code"] == code_fingerprint()
+    truth = truth_path(found["pan"][0])
+    truth.write_bytes(truth.read_bytes()[:-1])
+    lines.clear()
+    record_explorations(tmp_path, 2, seed=3, settings=tiny, log=lines.append)
+    assert lines[0].endswith("(its ground truth pan-t2-s3.truth.npz changed after it was recorded)")
+    assert "reusing" in lines[2]
+    # Other exploration settings are never taken for these: both recorded again.
+    lines.clear()
+    other = record_explorations(
+        tmp_path, 2, seed=3, settings=replace(tiny, tracker_dropout=0.5), log=lines.append
+    )
+    assert lines[0].endswith("(its provenance records other exploration settings)")
+    assert lines[2].endswith("(its provenance records other exploration settings)")
+    assert other["pan"][1]["settings"]["tracker_dropout"] == 0.5
+
+
+def test_record_explorations_bad_input(tmp_path):
+    afile = tmp_path / "file.txt"
+    afile.write_text("x")
+    with pytest.raises(InputError, match="trials per object to be an integer >= 1, got 0"):
+        record_explorations(tmp_path, 0)
+    with pytest.raises(InputError, match="seed to be an integer >= 0, got -1"):
+        record_explorations(tmp_path, 2, seed=-1)
+    with pytest.raises(InputError, match="Cannot create the recordings folder"):
+        record_explorations(afile / "rec", 2)
+    with pytest.raises(InputError, match="ExplorationSettings, got str"):
+        record_explorations(tmp_path, 2, settings="tiny")  # type: ignore[arg-type]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--trials", "0"], "Expected --trials N >= 1, got 0"),
+        (["--trials", "2", "--pan", "x.bag"], "give either --trials N or --pan/--knife"),
+        (["--settings", "best"], "Unknown --settings best; valid ones are paper, modes"),
+    ],
+)
+def test_cli_bad_trials_and_settings(tmp_path, capsys, extra, message):
+    out = tmp_path / "out"
+    assert main(["experiment", "real-robot", "-o", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_cli_records_explorations_then_reuses_them(tmp_path, capsys):
+    out = tmp_path / "rr"
+    argv = ["experiment", "real-robot", "-o", str(out), "--trials", "4", "--parts", "3"]
+    argv += ["--samples", "200", "--seed", "0"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "pan: recording 4 trials" in err
+    assert "knife: recording 4 trials" in err
+    result = json.loads((out / "real_robot.json").read_text())
+    for role, name in (("pan", "pan-t4-s0.bag"), ("knife", "knife-t4-s0.mcap")):
+        path = out / "recordings" / name
+        info = next(v["input"] for v in result["objects"].values() if v["role"] == role)
+        assert info["path"] == str(path)
+        assert info["kind"] == "ingested recording"
+        assert info["recording"] == json.loads(path.with_suffix(".json").read_text())
+        assert info["recording"]["trials"] == 4
+    report = (out / "real_robot.md").read_text()
+    assert report.count("(simulated by edgeparts.sim.recorder: 4 trials, ") == 2
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "pan: reusing" in err
+    assert "knife: reusing" in err
+    assert json.loads((out / "real_robot.json").read_text())["best"] == result["best"]

@@ -14,6 +14,7 @@ from edgeparts.errors import FileFormatError, InputError
 from edgeparts.geometry import invert_transforms, matrix_from_rotvec
 from edgeparts.sim import recorder
 from edgeparts.sim._recorder_sim import JOINT_NAMES, perturbation
+from edgeparts.sim.objects import OBJECTS
 from edgeparts.sim.recorder import ExplorationSettings, read_truth, record_exploration, truth_path
 from edgeparts.sim.render import StereoRender
 
@@ -258,8 +259,142 @@ def test_settings_as_dict_is_json():
     assert d["distance"] is None
 
 
+SAMPLE_DATA = Path(__file__).resolve().parents[1] / "sample_data"
+SAMPLES = ("pan.bag", "knife.mcap", "mug.db3")
+
+
+def test_exploration_rng_and_storage_formats():
+    for obj, stream in (("pan", 0), ("knife", 1), ("mug", 2)):  # the sample data's order
+        expected = np.random.default_rng([4, stream]).integers(2**63, size=3)
+        np.testing.assert_array_equal(
+            recorder.exploration_rng(obj, 4).integers(2**63, size=3), expected
+        )
+    draws = {obj: recorder.exploration_rng(obj, 0).integers(2**63) for obj in OBJECTS}
+    assert len(set(draws.values())) == len(OBJECTS)
+    with pytest.raises(InputError, match="Unknown object 'vase'"):
+        recorder.exploration_rng("vase", 0)
+    with pytest.raises(InputError, match="seed to be an integer >= 0, got -1"):
+        recorder.exploration_rng("pan", -1)
+    assert recorder.storage_formats("a/b.bag") == {
+        "image_format": "raw",
+        "compression": "bz2",
+        "outcome_format": "msg",
+    }
+    assert recorder.storage_formats("x.MCAP") == {"image_format": "png", "outcome_format": "json"}
+    assert recorder.storage_formats(Path("x.db3"))["image_format"] == "jpeg"
+    with pytest.raises(InputError, match=r"Cannot infer the storage of x\.txt"):
+        recorder.storage_formats("x.txt")
+
+
+def test_a_longer_exploration_continues_a_shorter_one(tmp_path):
+    """Same object and seed, more trials: the same survey and mount, the same first trials."""
+    settings = dataclasses.replace(TINY, image_format="png")
+    short, long = (
+        record_exploration(
+            tmp_path / f"pan{n}.mcap",
+            "pan",
+            recorder.exploration_rng("pan", 5),
+            settings=dataclasses.replace(settings, n_trials=n),
+        )
+        for n in (2, 4)
+    )
+    assert long.n_trials == 4
+    for key in ("survey_object2base", "extrinsic_error", "edge_points"):
+        np.testing.assert_array_equal(getattr(short, key), getattr(long, key), err_msg=key)
+    for key in ("trial_object2base", "gripper2base", "trial_success", "trial_quality"):
+        np.testing.assert_array_equal(getattr(short, key), getattr(long, key)[:2], err_msg=key)
+
+
+def test_code_fingerprint_counts_code_not_comments():
+    fp = recorder.code_fingerprint()
+    assert len(fp) == 64
+    assert int(fp, 16) >= 0
+    assert recorder.code_fingerprint() == fp
+    assert "edgeparts.sim.hand" in recorder.RECORDING_SOURCES
+    code = 'def f(x):\n    """Doc."""\n    return x + 1  # one\n'
+    same = '"""Module."""\n\n\ndef f(x):\n    # a comment\n    return (x +\n            1)\n'
+    assert recorder._code_text(code) == recorder._code_text(same)
+    assert recorder._code_text(code) != recorder._code_text(code.replace("+ 1", "+ 2"))
+
+
+@pytest.mark.parametrize("name", SAMPLES)
+def test_bundled_sample_data_is_described_and_seeded_as_the_recorder_says(name):
+    """The bundled files' settings, seeds and README rows are those of write_sample_data
+    (that they are its output, bit for bit, is test_write_sample_data's job)."""
+    import json
+
+    path = SAMPLE_DATA / name
+    truth = read_truth(truth_path(path))
+    obj = truth.header["object"]
+    settings = dataclasses.replace(ExplorationSettings(), **recorder.storage_formats(name))
+    assert truth.header["settings"] == json.loads(json.dumps(settings.as_dict()))
+    # record_exploration seeds itself with the first draw of its generator.
+    first = int(recorder.exploration_rng(obj, 0).integers(2**63))
+    assert truth.header["seed_entropy"] == str(first)
+    with open_recording(path) as rec:
+        assert [t.success for t in rec.trials()] == truth.trial_success.tolist()
+        assert len(rec.survey_stamps()) == settings.n_survey
+    readme = (SAMPLE_DATA / "README.md").read_text(encoding="utf-8")
+    size = path.stat().st_size
+    row = f"| {size / 1e6:.2f} MB | {truth.n_trials} ({int(truth.trial_success.sum())}) |"
+    (line,) = [ln for ln in readme.splitlines() if ln.startswith(f"| `{name}` | {obj} |")]
+    assert line.endswith(row)
+
+
+def test_generate_recording_bad_input_writes_nothing(tmp_path, capsys):
+    from edgeparts.pipelines.cli import main
+
+    afile = tmp_path / "taken.bag"
+    afile.write_bytes(b"x")
+    cases = [
+        (["vase", "-o", "v.bag"], "Expected OBJECT, one of goblet, mug"),
+        (["-o", "v.bag"], "Expected OBJECT, one of goblet, mug"),
+        (["pan", "-o", "v.bag", "--trials", "0"], "Expected --trials >= 1, got 0"),
+        (["pan", "-o", "v.txt"], "Cannot infer the storage of"),
+        (["pan", "-o", "missing/v.bag"], f"{tmp_path / 'missing'} is not an existing folder"),
+        (["pan", "-o", "taken.bag/v.bag"], f"{afile} is not an existing folder"),
+        (["pan", "-o", "taken.bag"], "Refusing to overwrite the existing"),
+        (["pan", "-o", "v.bag", "--seed", "-1"], "Expected --seed >= 0, got -1"),
+    ]
+    for args, message in cases:
+        args = [str(tmp_path / a) if a.endswith((".bag", ".txt")) else a for a in args]
+        assert main(["generate", "recording", *args]) == 2, args
+        err = capsys.readouterr().err
+        assert message in err, (args, err)
+        assert len(err.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["taken.bag"]
+    assert afile.read_bytes() == b"x"
+    assert main(["generate", "handles", "knife", "-o", str(tmp_path / "m")]) == 2
+    assert "OBJECT is for `edgeparts generate recording`" in capsys.readouterr().err
+    assert main(["generate", "sample-data", "-o", str(tmp_path / "s"), "--trials", "3"]) == 2
+    assert "--trials is for `edgeparts generate recording`" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["taken.bag"]
+
+
+@pytest.mark.slow
+def test_generate_recording_continues_the_sample_recording(tmp_path, capsys):
+    """Seed 0 and fewer trials: the first trials of sample_data/knife.mcap, same settings."""
+    from edgeparts.pipelines.cli import main
+
+    path = tmp_path / "knife2.mcap"
+    argv = ["generate", "recording", "knife", "-o", str(path), "--trials", "2", "--seed", "0"]
+    assert main(argv) == 0
+    assert "2 trials" in capsys.readouterr().out
+    got, sample = read_truth(truth_path(path)), read_truth(SAMPLE_DATA / "knife.truth.npz")
+    assert got.n_trials == 2
+    assert got.header["settings"] == {**sample.header["settings"], "n_trials": 2}
+    for key in ("trial_object2base", "gripper2base", "gripper2object", "trial_success"):
+        np.testing.assert_array_equal(getattr(got, key), getattr(sample, key)[:2], err_msg=key)
+    np.testing.assert_array_equal(got.survey_object2base, sample.survey_object2base)
+    with open_recording(path) as rec:
+        assert len(rec.trials()) == 2
+    assert main(argv) == 2  # the recording exists now
+    assert main([*argv, "--overwrite"]) == 0
+
+
 @pytest.mark.slow
 def test_write_sample_data(tmp_path):
+    """write_sample_data writes what sample_data/ holds: the bundled files are its output."""
     files = recorder.write_sample_data(tmp_path, seed=0)
     names = sorted(p.name for p in files)
     assert names == sorted(
@@ -271,7 +406,13 @@ def test_write_sample_data(tmp_path):
     assert sum(p.stat().st_size for p in files) <= 20e6
     text = (tmp_path / "README.md").read_text()
     assert "edgeparts generate sample-data -o sample_data --seed 0" in text
-    for name in ("pan.bag", "knife.mcap", "mug.db3"):
+    base = ExplorationSettings()
+    for name in SAMPLES:
         with open_recording(tmp_path / name) as rec:
-            assert len(rec.trials()) == 16
-            assert len(rec.survey_stamps()) == 8
+            assert len(rec.trials()) == base.n_trials
+            assert len(rec.survey_stamps()) == base.n_survey
+        new, bundled = (read_truth(truth_path(d / name)) for d in (tmp_path, SAMPLE_DATA))
+        for key, value in new.arrays().items():
+            np.testing.assert_array_equal(getattr(bundled, key), value, err_msg=f"{name} {key}")
+        assert (tmp_path / name).read_bytes() == (SAMPLE_DATA / name).read_bytes(), name
+    assert text == (SAMPLE_DATA / "README.md").read_text()

@@ -121,17 +121,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Sec. V-B: generality of pan parts on the knife and knife parts on the pan",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="With --trials N, simulated explorations of N trials per object are recorded\n"
+        "(about 1 s per trial) into OUTPUT/recordings/, reused by later runs with the same\n"
+        "trials and seed while their provenance (OUTPUT/recordings/*.json) matches, and\n"
+        "ingested. Examples:\n"
+        "  edgeparts experiment real-robot -o rr200 --trials 200 --seed 0 --workers 2\n"
+        "  edgeparts experiment real-robot -o rr200 --trials 200 --settings modes "
+        "--workers 2",
     )
     r.add_argument(
-        "--pan", type=Path, default=Path("sample_data/pan.bag"), help="recording or .npz"
+        "--pan",
+        type=Path,
+        help="recording or .npz (default: sample_data/pan.bag; not with --trials)",
     )
     r.add_argument(
-        "--knife", type=Path, default=Path("sample_data/knife.mcap"), help="recording or .npz"
+        "--knife",
+        type=Path,
+        help="recording or .npz (default: sample_data/knife.mcap; not with --trials)",
+    )
+    r.add_argument(
+        "--trials",
+        type=int,
+        metavar="N",
+        help="record (or reuse) simulated explorations of N trials per object instead",
     )
     r.add_argument("-o", "--output", type=Path, default=Path("real_robot"), help="folder")
     r.add_argument("--parts", type=int, default=100, help="parts cut from each object (100)")
     r.add_argument("--samples", type=int, default=4000, help="Monte Carlo samples (4000)")
-    r.add_argument("--c", type=float, default=5.0, help="exponent of Eq. 7 (5)")
+    r.add_argument(
+        "--settings",
+        metavar="NAME",
+        help="transfer settings of f(p, o), a configuration of paper-sim: "
+        + ", ".join(_config_names())
+        + " (default: paper)",
+    )
+    r.add_argument(
+        "--default-alignment",
+        action="store_true",
+        help="use AlignmentOptions() instead of the configuration's alignment search (its "
+        "upright prior assumes z-up object frames; the recorded knife's z is its long axis)",
+    )
+    r.add_argument("--c", type=float, help="exponent of Eq. 7 (default: the settings', 5)")
     r.add_argument("--min-points", type=int, default=20, help="fewest points of a part (20)")
     r.add_argument(
         "--grasp-bandwidth",
@@ -153,13 +183,38 @@ def _config_names() -> list[str]:
 
 
 def run_real_robot_command(args: argparse.Namespace) -> int:
-    """Ingest or load the two models, run Sec. V-B and print the best parts."""
+    """Record, ingest or load the two models, run Sec. V-B and print the best parts."""
+    import dataclasses
+
     from edgeparts.pipelines.commands.ingest import progress_bar
-    from edgeparts.pipelines.real_robot import load_object, run_real_robot
+    from edgeparts.pipelines.real_robot import load_object, record_explorations, run_real_robot
+    from edgeparts.pose import AlignmentOptions
+    from edgeparts.sim.experiment import CONFIGS
 
     if args.output.exists() and not args.output.is_dir():
         msg = f"--output {args.output} is a file; give a folder."
         raise InputError(msg)
+    if args.trials is not None:
+        if args.pan is not None or args.knife is not None:
+            msg = "--trials records both objects; give either --trials N or --pan/--knife."
+            raise InputError(msg)
+        if args.trials < 1:
+            msg = f"Expected --trials N >= 1, got {args.trials}."
+            raise InputError(msg)
+    if args.settings is not None and args.settings not in CONFIGS:
+        msg = f"Unknown --settings {args.settings}; valid ones are {', '.join(CONFIGS)}."
+        raise InputError(msg)
+    name = args.settings or "paper"
+    settings = CONFIGS[name].settings
+    if args.default_alignment:
+        settings = dataclasses.replace(settings, alignment=AlignmentOptions())
+        name += " (alignment: AlignmentOptions())"
+    elif settings.alignment.max_tilt is not None:
+        print(
+            f"note: --settings {args.settings} keeps upright alignments (max_tilt), which "
+            "assumes z-up object frames; see --default-alignment",
+            file=sys.stderr,
+        )
     bandwidth = None
     if args.grasp_bandwidth is not None:
         mm, deg = args.grasp_bandwidth
@@ -169,11 +224,26 @@ def run_real_robot_command(args: argparse.Namespace) -> int:
         bandwidth = (1e-3 * mm, math.radians(deg))
     print(f"edgeparts experiment real-robot: seed {args.seed}, output {args.output}/")
     started = time.perf_counter()
+    paths = {"pan": args.pan or Path("sample_data/pan.bag")}
+    paths["knife"] = args.knife or Path("sample_data/knife.mcap")
+    recorded: dict[str, dict[str, Any]] = {}
+    if args.trials is not None:
+        found = record_explorations(
+            args.output / "recordings",
+            args.trials,
+            seed=args.seed,
+            progress=True,
+            log=lambda line: print(line, file=sys.stderr),
+        )
+        paths = {role: path for role, (path, _) in found.items()}
+        recorded = {role: meta for role, (_, meta) in found.items()}
     models, inputs = [], {}
     for role in ("pan", "knife"):
-        path = getattr(args, role)
+        path = paths[role]
         print(f"{role}: {path}", file=sys.stderr)
         model, info = load_object(path, seed=args.seed, progress=progress_bar(False))
+        if role in recorded:
+            info["recording"] = recorded[role]
         models.append(model)
         inputs[role] = info
     result = run_real_robot(
@@ -184,6 +254,8 @@ def run_real_robot_command(args: argparse.Namespace) -> int:
         seed=args.seed,
         n_samples=args.samples,
         c=args.c,
+        settings=settings,
+        settings_name=name,
         min_points=args.min_points,
         workers=args.workers,
         scheduler=args.scheduler,
