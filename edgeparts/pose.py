@@ -223,7 +223,8 @@ class AlignmentOptions:
         Hypotheses (best by q) whose explained fractions are computed before refinement.
     max_tilt : float or None, radians
         A prior that model and scene frames share their z axis (objects resting upright, as
-        in the simulated experiment): a refined pose that turns the model's z axis more
+        in the simulated experiment): three quarters of the refined hypotheses are drawn
+        from those within the limit, and a refined pose that turns the model's z axis more
         than this from the scene's is returned only with evidence, a log q at least
         ``tilt_evidence`` above every pose within the limit (or if no pose is within it).
         None (default): no prior, every orientation is equally likely.
@@ -712,7 +713,18 @@ def align(
                 merged.append(i)
     merged += [i for i in by_q if i not in seen]
     order = np.array(merged)
-    picked = _distinct(hypotheses, order, step, opts.angle_step, opts.n_refine)
+    if opts.max_tilt is None:
+        picked = _distinct(hypotheses, order, step, opts.angle_step, opts.n_refine)
+    else:
+        # The upright prior already steers the search: most refinements go to hypotheses
+        # within max_tilt, a quarter to the others, so that a tilted fit with evidence for
+        # it can still be found (and then kept by _plausible_tilts).
+        tilted = np.arccos(np.clip(hypotheses[:, 2, 2], -1.0, 1.0)) > opts.max_tilt
+        n_tilted = max(1, opts.n_refine // 4)
+        picked = _distinct(
+            hypotheses, order[~tilted[order]], step, opts.angle_step, opts.n_refine - n_tilted
+        )
+        picked += _distinct(hypotheses, order[tilted[order]], step, opts.angle_step, n_tilted)
     # ICP on a subsample of the model, against the scene's kernel centres.
     chains: list[list[np.ndarray]] | None = None if trace is None else [[] for _ in picked]
     refined = np.array(

@@ -23,6 +23,7 @@ it into the configuration the experiment runs.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import math
@@ -79,6 +80,11 @@ def _ranking_key(tc: TransferConfig) -> str:
     """Candidates that rank alike share their rankings (the execution kernel is not part of
     ranking)."""
     return json.dumps(tc.settings.as_dict(), sort_keys=True)
+
+
+def _digest(text: str) -> str:
+    """A short name for checkpoint folders: the same settings, the same folder."""
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def _planner_rate(model: ObjectModel) -> tuple[int, int]:
@@ -161,7 +167,7 @@ def select_settings(
                 n_samples=scale.bc_samples,
                 workers=workers,
                 scheduler=scheduler,
-                checkpoint=work / f"ranking-{k}" / tag,
+                checkpoint=work / f"ranking-{_digest(key)}" / tag,
                 progress=f"inner parts on {tag} ({k + 1}/{len(keys)})",
             )
             dictionaries[(frozenset(library_names), key)] = dictionary
@@ -190,7 +196,9 @@ def select_settings(
                     settings=config.sim,
                     workers=workers,
                     scheduler=scheduler,
-                    checkpoint=work / "executed" / f"{held}-{t}-{cname}",
+                    checkpoint=work
+                    / "executed"
+                    / f"{held}-{t}-{cname}-{_digest(json.dumps(tc.as_dict(), sort_keys=True))}",
                     progress=None,
                 )
                 k_t, n_t = int(batch.success.sum()), len(batch)
