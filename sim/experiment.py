@@ -50,8 +50,10 @@ from edgeparts.sim.stats import RateRow, ratio_interval, write_table
 __all__ = [
     "CANDIDATES",
     "CONFIGS",
+    "DEFAULT",
     "PAPER",
     "PAPER_TABLES",
+    "SELECTED",
     "ExperimentConfig",
     "TransferConfig",
     "dynamic_check",
@@ -91,11 +93,16 @@ class TransferConfig:
     sample_bandwidth : (metres, radians), optional
         Kernel with which the executed grasps are drawn from h_delta (see
         :func:`edgeparts.parts.transfer`); None: h_delta's own kernels.
+    per_fold : tuple of (str, TransferConfig), optional
+        Per held-out object, the configuration its fold uses instead (a nested
+        leave-one-out choice, :mod:`edgeparts.sim.selection`); a fold not listed uses
+        ``settings`` and ``sample_bandwidth``. See :meth:`for_fold`.
     """
 
     name: str
     settings: TransferSettings = field(default_factory=TransferSettings)
     sample_bandwidth: tuple[float, float] | None = (0.002, 0.03)
+    per_fold: tuple[tuple[str, TransferConfig], ...] = ()
 
     def __post_init__(self) -> None:
         if not (isinstance(self.name, str) and self.name) or not all(
@@ -112,16 +119,33 @@ class TransferConfig:
                 msg = f"Expected a sample bandwidth (m > 0, rad), got {self.sample_bandwidth!r}."
                 raise InputError(msg)
             object.__setattr__(self, "sample_bandwidth", (h, sigma))
+        folds = tuple(self.per_fold)
+        if not all(
+            isinstance(f, tuple) and len(f) == 2 and isinstance(f[1], TransferConfig) for f in folds
+        ) or len({f[0] for f in folds}) != len(folds):
+            msg = f"Expected per_fold as distinct (held-out object, TransferConfig), got {folds!r}."
+            raise InputError(msg)
+        object.__setattr__(self, "per_fold", folds)
+
+    def for_fold(self, held_out: str) -> TransferConfig:
+        """The configuration of the fold that holds ``held_out`` out (named as this one)."""
+        for name, tc in self.per_fold:
+            if name == held_out:
+                return TransferConfig(self.name, tc.settings, tc.sample_bandwidth)
+        return TransferConfig(self.name, self.settings, self.sample_bandwidth)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON values."""
-        return {
+        out: dict[str, Any] = {
             "name": self.name,
             "settings": self.settings.as_dict(),
             "sample_bandwidth": None
             if self.sample_bandwidth is None
             else list(self.sample_bandwidth),
         }
+        if self.per_fold:
+            out["per_fold"] = {name: tc.as_dict() for name, tc in self.per_fold}
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TransferConfig:
@@ -131,6 +155,9 @@ class TransferConfig:
             name=str(data["name"]),
             settings=TransferSettings.from_dict(dict(data.get("settings", {}))),
             sample_bandwidth=None if bandwidth is None else tuple(bandwidth),
+            per_fold=tuple(
+                (str(name), cls.from_dict(tc)) for name, tc in data.get("per_fold", {}).items()
+            ),
         )
 
 
@@ -194,8 +221,29 @@ CANDIDATES: dict[str, TransferConfig] = {
     )
 }
 
+#: The fold of each held-out object and the candidate the nested leave-one-out selection
+#: chose for it from the three training objects alone (:mod:`edgeparts.sim.selection`;
+#: ``edgeparts experiment select -o OUT --workers 2 --seed 0 --inner-parts 25
+#: --inner-grasps 300`` on the default scale's seed-0 training models, 2026-12-20; the
+#: scores are in docs/results/selection.md).
+SELECTED: dict[str, str] = {
+    "goblet": "modes-level-sharp",
+    "mug": "modes-level-mid-sharp",
+    "teapot": "c50-level-fine-sharp",
+    "wine_glass": "modes",
+}
+
+#: The default configuration: per fold the selected candidate; for objects outside the
+#: four (folds the selection has not seen), the candidate most folds chose.
+DEFAULT = TransferConfig(
+    "default",
+    CANDIDATES["modes-level-sharp"].settings,
+    CANDIDATES["modes-level-sharp"].sample_bandwidth,
+    per_fold=tuple((fold, CANDIDATES[name]) for fold, name in SELECTED.items()),
+)
+
 #: Named configurations for the command line.
-CONFIGS: dict[str, TransferConfig] = dict(CANDIDATES)
+CONFIGS: dict[str, TransferConfig] = {"default": DEFAULT, **CANDIDATES}
 
 
 @dataclass(frozen=True)
@@ -241,7 +289,7 @@ class ExperimentConfig:
     n_eval: int = 5_000
     n_reference: int | None = None
     ks: tuple[int, ...] = (1, 3)
-    configs: tuple[TransferConfig, ...] = (PAPER,)
+    configs: tuple[TransferConfig, ...] = (DEFAULT, PAPER)
     n_points: int = 2000
     bc_samples: int = 4000
     visual_bandwidth: tuple[float, float] = (0.004, 0.3)
@@ -554,6 +602,7 @@ def _fold(
     log: Any,
 ) -> tuple[dict[str, Any], dict[int, RateRow]]:
     """Rank parts without ``name``, transfer to it with every K and execute the grasps."""
+    tc = tc.for_fold(name)
     library = ObjectLibrary([models[o] for o in config.objects if o != name])
     dictionary, report = rank_parts(
         library,
@@ -571,6 +620,7 @@ def _fold(
     io.save_dictionary(out / "dictionaries" / tc.name / f"{name}.npz", dictionary)
     fold: dict[str, Any] = {
         "held_out": name,
+        "config": tc.as_dict(),
         "parts": [],
         "rejected": {r.value: n for r, n in report.rejections.items()},
     }

@@ -266,7 +266,10 @@ def _markdown(result: dict[str, Any]) -> str:
 def selected_config(
     selection: str | Path | dict[str, Any], name: str = "default"
 ) -> TransferConfig:
-    """The configuration a selection chose, if every fold chose the same one.
+    """The configuration a selection chose: per fold, the candidate that fold chose.
+
+    Folds not in the selection (other objects) fall back on the candidate most folds chose
+    (the earlier in the candidate list on a tie).
 
     Parameters
     ----------
@@ -274,18 +277,20 @@ def selected_config(
         ``selection.json`` (or its contents).
     name : str
         Name of the returned configuration.
-
-    Raises
-    ------
-    InputError
-        If the folds chose different candidates.
     """
     data = selection
     if not isinstance(data, dict):
         data = json.loads(Path(selection).read_text(encoding="utf-8"))  # type: ignore[arg-type]
-    chosen = {f["chosen"] for f in data["folds"].values()}
-    if len(chosen) != 1:
-        msg = f"The folds chose different candidates ({sorted(chosen)}); no single default."
+    if data.get("schema") != "edgeparts.experiment.selection":
+        msg = f"Expected a selection written by select_settings, got schema {data.get('schema')!r}."
         raise InputError(msg)
-    tc = TransferConfig.from_dict(data["candidates"][chosen.pop()])
-    return TransferConfig(name, tc.settings, tc.sample_bandwidth)
+    candidates = {n: TransferConfig.from_dict(c) for n, c in data["candidates"].items()}
+    chosen = {fold: entry["chosen"] for fold, entry in data["folds"].items()}
+    order = list(candidates)
+    fallback = max(order, key=lambda n: (list(chosen.values()).count(n), -order.index(n)))
+    return TransferConfig(
+        name,
+        candidates[fallback].settings,
+        candidates[fallback].sample_bandwidth,
+        per_fold=tuple((fold, candidates[c]) for fold, c in chosen.items()),
+    )

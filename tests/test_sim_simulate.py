@@ -16,7 +16,7 @@ from edgeparts.errors import InputError
 from edgeparts.pipelines.cli import main
 from edgeparts.pipelines.commands.experiment import record_paper_sim
 from edgeparts.sim import objects
-from edgeparts.sim.experiment import ExperimentConfig, dynamic_check, run_paper_sim
+from edgeparts.sim.experiment import PAPER, ExperimentConfig, dynamic_check, run_paper_sim
 from edgeparts.sim.grasping import GraspStatus
 from edgeparts.sim.simulate import (
     SimSettings,
@@ -155,6 +155,7 @@ def test_the_reference_column_defaults_to_at_most_1000_grasps():
 def test_a_small_leave_one_out_run_writes_every_output_and_reproduces(tmp_path):
     config = ExperimentConfig(
         objects=("goblet", "mug", "wine_glass"),
+        configs=(PAPER,),
         n_grasps=400,
         n_parts=3,
         n_eval=60,
@@ -301,8 +302,27 @@ def test_nested_selection_never_touches_the_held_out_object(tmp_path, monkeypatc
     # resumable: a rerun executes nothing new and reproduces the choice
     again = selection.select_settings(config, out, candidates=candidates, scale=scale, log=None)
     assert again == result
-    if len({f["chosen"] for f in result["folds"].values()}) == 1:
-        assert selection.selected_config(out / "selection.json").name == "default"
-    else:
-        with pytest.raises(InputError, match="different candidates"):
-            selection.selected_config(out / "selection.json")
+    chosen = selection.selected_config(out / "selection.json")
+    assert chosen.name == "default"
+    for held, fold in result["folds"].items():
+        tc = chosen.for_fold(held)
+        assert tc.name == "default"
+        assert tc.settings == candidates[fold["chosen"]].settings
+        assert tc.sample_bandwidth == candidates[fold["chosen"]].sample_bandwidth
+    back = type(chosen).from_dict(json.loads(json.dumps(chosen.as_dict())))
+    assert back == chosen
+
+
+def test_the_default_configuration_is_the_selection_per_fold():
+    from edgeparts.sim.experiment import CANDIDATES, DEFAULT, SELECTED, TransferConfig
+
+    for fold, name in SELECTED.items():
+        tc = DEFAULT.for_fold(fold)
+        assert tc.name == "default"
+        assert tc.settings == CANDIDATES[name].settings
+        assert tc.sample_bandwidth == CANDIDATES[name].sample_bandwidth
+    other = DEFAULT.for_fold("pan")  # not a fold of the selection: the fallback
+    assert (other.settings, other.sample_bandwidth) == (DEFAULT.settings, DEFAULT.sample_bandwidth)
+    assert TransferConfig.from_dict(json.loads(json.dumps(DEFAULT.as_dict()))) == DEFAULT
+    with pytest.raises(InputError, match="per_fold"):
+        TransferConfig("x", per_fold=(("mug", "modes"),))

@@ -42,7 +42,7 @@ from typing import Any
 from edgeparts.errors import InputError
 
 NAME = "experiment"
-DEFAULT_CONFIGS = ("paper",)
+DEFAULT_CONFIGS = ("default", "paper")
 HELP = "reproduce the paper's experiments (paper-sim: Tables I-III; real-robot: Fig. 11-13)"
 
 
@@ -109,7 +109,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--candidates",
         nargs="+",
         metavar="NAME",
-        help="configurations to choose from (default: all of " + ", ".join(_config_names()) + ")",
+        help="configurations to choose from (default: all of "
+        + ", ".join(_candidate_names())
+        + ")",
     )
     sel.add_argument("--inner-parts", type=int, default=30, help="parts per inner library (30)")
     sel.add_argument("--inner-grasps", type=int, default=300, help="grasps per inner transfer")
@@ -174,6 +176,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
     r.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
     r.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording")
+
+
+def _candidate_names() -> list[str]:
+    from edgeparts.sim.experiment import CANDIDATES
+
+    return list(CANDIDATES)
 
 
 def _config_names() -> list[str]:
@@ -346,13 +354,14 @@ Example:
 
 def run_select_command(args: argparse.Namespace) -> int:
     """Run the nested leave-one-out selection and print its table."""
-    from edgeparts.sim.experiment import CONFIGS, ExperimentConfig
+    from edgeparts.sim.experiment import CANDIDATES, ExperimentConfig
     from edgeparts.sim.selection import InnerScale, select_settings
 
-    names = args.candidates or list(CONFIGS)
-    unknown = [n for n in names if n not in CONFIGS]
+    names = args.candidates or list(CANDIDATES)
+    unknown = [n for n in names if n not in CANDIDATES]
     if unknown:
-        msg = f"Unknown --candidates {', '.join(unknown)}; valid ones are {', '.join(CONFIGS)}."
+        valid = ", ".join(CANDIDATES)
+        msg = f"Unknown --candidates {', '.join(unknown)}; valid ones are {valid}."
         raise InputError(msg)
     config = ExperimentConfig(objects=tuple(args.objects), n_grasps=args.grasps, seed=args.seed)
     scale = InnerScale(n_parts=args.inner_parts, n_eval=args.inner_grasps)
@@ -363,7 +372,7 @@ def run_select_command(args: argparse.Namespace) -> int:
     result = select_settings(
         config,
         args.output,
-        candidates={n: CONFIGS[n] for n in names},
+        candidates={n: CANDIDATES[n] for n in names},
         scale=scale,
         workers=args.workers,
         scheduler=args.scheduler,
