@@ -733,11 +733,12 @@ def run_paper_sim(
     k_main = 1 if 1 in config.ks else min(config.ks)
     own_rows = {}
     for i, name in enumerate(config.objects):
+        # the kernel the main configuration drew this object's transferred grasps with
         poses = _own_poses(
             models[name],
             int(config.n_reference or 1),
             _seed(config, 3, i),
-            config.main.sample_bandwidth,
+            config.main.for_fold(name).sample_bandwidth,
         )
         batch = execute_poses(
             meshes[name],
@@ -745,7 +746,7 @@ def run_paper_sim(
             settings=config.sim,
             workers=workers,
             scheduler=scheduler,
-            checkpoint=out / "checkpoints" / f"own-{name}",
+            checkpoint=out / "checkpoints" / config.main.name / f"own-{name}",
             progress=f"grasps from {name}'s own g_o",
         )
         own_rows[name] = _row(name, batch)

@@ -450,7 +450,7 @@ def test_record_explorations_bad_input(tmp_path):
     [
         (["--trials", "0"], "Expected --trials N >= 1, got 0"),
         (["--trials", "2", "--pan", "x.bag"], "give either --trials N or --pan/--knife"),
-        (["--settings", "best"], "Unknown --settings best; valid ones are paper, modes"),
+        (["--settings", "best"], "Unknown --settings best; valid ones are default, paper, modes"),
     ],
 )
 def test_cli_bad_trials_and_settings(tmp_path, capsys, extra, message):
