@@ -2,11 +2,13 @@
 
 ``edgeparts.sim`` is the simulation package (folder ``sim/``): generated objects and surface
 points (:mod:`~edgeparts.sim.objects`, :mod:`~edgeparts.sim.surface`), the kinematic
-Barrett-like hand and grasp execution (:mod:`~edgeparts.sim.hand`,
+Barrett hand built from GraspIt's meshes and grasp execution (:mod:`~edgeparts.sim.hand`,
 :mod:`~edgeparts.sim.grasping`), Ferrari-Canny epsilon (:mod:`~edgeparts.sim.quality`), a
 dynamic lift-and-shake oracle (:mod:`~edgeparts.sim.dynamics`), batches of simulated grasps
 and object models (:mod:`~edgeparts.sim.simulate`) and the leave-one-out experiment of the
-paper's Sec. V-A (:mod:`~edgeparts.sim.experiment`, tables via :mod:`~edgeparts.sim.stats`),
+paper's Sec. V-A (:mod:`~edgeparts.sim.experiment`, its nested leave-one-out choice of
+settings :mod:`~edgeparts.sim.selection`, tables via :mod:`~edgeparts.sim.stats`, seeds
+pooled by :mod:`~edgeparts.sim.pooling`),
 and textured stereo scenes with exact edge ground truth for perception tests and benchmarks
 (:mod:`~edgeparts.sim.render`, scenes in :mod:`~edgeparts.sim.scenes`, patterns and UV maps
 in :mod:`~edgeparts.sim.textures`).

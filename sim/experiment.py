@@ -225,7 +225,7 @@ CANDIDATES: dict[str, TransferConfig] = {
 #: chose for it from the three training objects alone (:mod:`edgeparts.sim.selection`;
 #: ``edgeparts experiment select -o OUT --workers 2 --seed 0 --inner-parts 25
 #: --inner-grasps 300`` on the default scale's seed-0 training models, 2026-12-20; the
-#: scores are in docs/results/selection.md).
+#: scores are in docs/results/selection.md and selection.json).
 SELECTED: dict[str, str] = {
     "goblet": "modes-level-sharp",
     "mug": "modes-level-mid-sharp",
@@ -234,7 +234,8 @@ SELECTED: dict[str, str] = {
 }
 
 #: The default configuration: per fold the selected candidate; for objects outside the
-#: four (folds the selection has not seen), the candidate most folds chose.
+#: four (folds the selection has not seen), modes-level-sharp (each fold chose a different
+#: candidate; this one is the goblet fold's, and it is the plainest of the "level" ones).
 DEFAULT = TransferConfig(
     "default",
     CANDIDATES["modes-level-sharp"].settings,

@@ -1,29 +1,32 @@
-"""A kinematic Barrett-like three-finger hand for PyBullet, generated as a URDF.
+"""A kinematic three-finger Barrett hand for PyBullet, generated as a URDF.
 
-The hand reproduces the kinematics of GraspIt's BarrettHand model (BH-262), the hand of the
-paper's simulated experiment (Sec. V-A), with boxes for links. It has no dynamics: it is
-posed with ``resetBasePositionAndOrientation`` / ``resetJointState`` and asks PyBullet only
-for distances (``getClosestPoints``).
+The hand reproduces GraspIt's BarrettHand model (``models/robots/Barrett/Barrett.xml``,
+BH-262), the hand of the paper's simulated experiment (Sec. V-A): its kinematics, and
+collision shapes (boxes and cylinders, :attr:`HandSpec.link_shapes`) measured from its
+meshes (``palm.iv``, ``link1-3.iv``; docs/simulation_hand.md lists every figure). It has
+no dynamics: it is posed with ``resetBasePositionAndOrientation`` / ``resetJointState`` and
+asks PyBullet only for distances (``getClosestPoints``).
 
 Palm frame (the project's gripper frame)
 ----------------------------------------
-The origin is the centre of the palm's outer surface; +z is the approach direction, out of
-the palm towards the object; the palm box lies in z < 0. The fingers close towards the +z
-axis. Finger F3 is fixed, its proximal axis (knuckle) at (0, -50) mm; the spreading fingers
-F1 and F2 turn about palm-normal axes at (+25, 0) and (-25, 0) mm, their knuckles 50 mm from
-those axes, at (+25, 50) and (-25, 50) mm when the spread is 0 (F1, F2 side by side,
-opposite F3). A spread ``s`` turns F1 by ``s`` about -z and F2 by ``s`` about +z (both
-outwards), so at ``s = pi/2`` they face each other along x.
+The origin is the centre of the palm's contact face; +z is the approach direction, out of
+the palm towards the object; the palm plate (88.6 x 53 x 9.8 mm) lies in z < 0, the knuckle
+housings stand 12.8 mm proud of it. The fingers close towards the +z axis. Finger F3 is
+fixed, its flex axis at (0, -50, -1) mm; the spreading fingers F1 and F2 turn about
+palm-normal axes at (+25, 0) and (-25, 0) mm, their flex axes 50 mm from those axes, at
+(+25, 50) and (-25, 50) mm when the spread is 0 (F1, F2 side by side, opposite F3). A spread
+``s`` turns F1 by ``s`` about -z and F2 by ``s`` about +z (both outwards), so at
+``s = pi/2`` they face each other along x.
 
 Fingers
 -------
-Each finger is a proximal link (70 mm) and a distal link (55 mm), boxes with their inner
-face towards the palm normal. Proximal joint ``q_p`` in [0, 140 deg]: 0 is flat (the link in
-the palm plane, pointing radially outwards), closing turns the tip towards +z. The distal
-link is bent towards +z by a fixed 40 deg offset (GraspIt: distal angle = proximal / 3 +
-40 deg) plus the distal joint ``q_d`` in [0, 48 deg]; the coupled close drives
-``q_d = q_p / 3`` until the proximal link is stopped (breakaway), see
-:mod:`edgeparts.sim.grasping`. All angles in radians, lengths in metres.
+Each finger is a proximal link (70 mm flex axis to distal axis) and a distal link (55 mm).
+Proximal joint ``q_p`` in [0, 144 deg] after a fixed 5 deg offset (GraspIt's): 0 is
+nearly flat, closing turns the tip towards +z. The distal link is bent towards +z by a
+fixed 40 deg offset (GraspIt: distal angle = proximal / 3 + 40 deg) plus the distal joint
+``q_d`` in [0, 48 deg]; the coupled close drives ``q_d = q_p / 3`` until the proximal link
+is stopped (breakaway), see :mod:`edgeparts.sim.grasping`. All angles in radians, lengths
+in metres.
 """
 
 from __future__ import annotations

@@ -218,3 +218,129 @@ def test_ratio_interval_katz():
     assert high > 0.0
     with pytest.raises(InputError, match="no success"):
         ratio_interval(3, 10, 0, 10)
+
+
+# --- Table III pooled over seeds (sim/pooling.py) ---
+
+_T3_HEAD = "config,seed,object,planner_successes,planner_n,transfer_successes,transfer_n,ratio\n"
+
+
+def _write_t3(folder, rows):
+    folder.mkdir(parents=True, exist_ok=True)
+    body = "".join(f"{c},{s},{o},{a},{b},{k},{n},0\n" for c, s, o, a, b, k, n in rows)
+    (folder / "table3.csv").write_text(_T3_HEAD + body)
+    return folder
+
+
+def test_read_table3_rows_and_types(tmp_path):
+    from edgeparts.sim.pooling import read_table3
+
+    run = _write_t3(tmp_path / "s0", [("paper", 0, "mug", 10, 100, 30, 100)])
+    rows = read_table3(run)
+    assert rows == [
+        {
+            "config": "paper",
+            "object": "mug",
+            "seed": 0,
+            "planner_successes": 10,
+            "planner_n": 100,
+            "transfer_successes": 30,
+            "transfer_n": 100,
+        }
+    ]
+    assert read_table3(run / "table3.csv") == rows
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("config,seed,object\npaper,0,mug\n", "lacks the columns planner_successes"),
+        (_T3_HEAD + "paper,0,mug,x,100,3,10,0\n", "planner_successes 'x' is not an integer"),
+        (_T3_HEAD + "paper,0,mug,101,100,3,10,0\n", "planner 101 of 100"),
+        (_T3_HEAD + "paper,0,mug,1,100,3,0,0\n", "transfer 3 of 0"),
+        (_T3_HEAD + "paper,0,mug,1,100,3,10,0\npaper,0,mug,1,100,3,10,0\n", "a second row"),
+        (_T3_HEAD, "has no rows"),
+        (b"\xff\xfe\x00garbage", "is not a UTF-8 CSV file"),
+    ],
+)
+def test_read_table3_errors(tmp_path, text, match):
+    from edgeparts.sim.pooling import read_table3
+
+    if isinstance(text, bytes):
+        (tmp_path / "table3.csv").write_bytes(text)
+    else:
+        (tmp_path / "table3.csv").write_text(text)
+    with pytest.raises(InputError, match=match):
+        read_table3(tmp_path)
+    with pytest.raises(InputError, match="No Table III at"):
+        read_table3(tmp_path / "missing")
+
+
+def test_pool_sums_counts_and_matches_katz(tmp_path):
+    from edgeparts.sim.pooling import pool_table3, read_table3
+
+    a = read_table3(_write_t3(tmp_path / "a", [("paper", 0, "mug", 10, 100, 30, 100)]))
+    b = read_table3(_write_t3(tmp_path / "b", [("paper", 1, "mug", 20, 100, 25, 50)]))
+    (p,) = pool_table3([a, b])
+    assert (p["planner_successes"], p["planner_n"]) == (30, 200)
+    assert (p["transfer_successes"], p["transfer_n"]) == (55, 150)
+    assert p["seeds"] == [0, 1]
+    # reference: the Katz log interval written out by hand
+    ratio = (55 / 150) / (30 / 200)
+    se = math.sqrt(1 / 55 - 1 / 150 + 1 / 30 - 1 / 200)
+    assert p["ratio"] == pytest.approx(ratio)
+    assert p["low"] == pytest.approx(ratio * math.exp(-1.959964 * se), rel=1e-6)
+    assert p["high"] == pytest.approx(ratio * math.exp(1.959964 * se), rel=1e-6)
+    assert p["seed_ratios"] == pytest.approx([3.0, 2.5])
+    # invariance: the order of the runs does not matter
+    (q,) = pool_table3([b, a])
+    assert q == p
+
+
+def test_pool_errors(tmp_path):
+    from edgeparts.sim.pooling import pool_table3, read_table3
+
+    a = read_table3(_write_t3(tmp_path / "a", [("paper", 0, "mug", 10, 100, 30, 100)]))
+    with pytest.raises(InputError, match="at least one run"):
+        pool_table3([])
+    with pytest.raises(InputError, match="Seed 0 appears twice for paper on mug"):
+        pool_table3([a, a])
+
+
+def test_write_pooled_files_and_cli(tmp_path, capsys):
+    from edgeparts.pipelines.cli import main
+
+    _write_t3(
+        tmp_path / "s0",
+        [("paper", 0, "mug", 10, 100, 30, 100), ("default", 0, "mug", 10, 100, 12, 100)],
+    )
+    _write_t3(
+        tmp_path / "s1",
+        [("paper", 1, "mug", 20, 100, 50, 100), ("default", 1, "mug", 20, 100, 21, 100)],
+    )
+    out = tmp_path / "results"
+    assert (
+        main(["experiment", "pool", str(tmp_path / "s0"), str(tmp_path / "s1"), "-o", str(out)])
+        == 0
+    )
+    assert "| paper | mug | 0 1 |" in capsys.readouterr().out
+    with (out / "table3.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["config"], r["seed"]) for r in rows] == [
+        ("paper", "0"),
+        ("default", "0"),
+        ("paper", "1"),
+        ("default", "1"),
+    ]
+    assert float(rows[0]["ratio"]) == pytest.approx(3.0)
+    with (out / "table3_pooled.csv").open() as f:
+        pooled = {r["config"]: r for r in csv.DictReader(f)}
+    assert float(pooled["paper"]["ratio"]) == pytest.approx((80 / 200) / (30 / 200))
+    assert pooled["paper"]["seed_ratios"] == "3.00 2.50"
+    md = (out / "table3_pooled.md").read_text()
+    assert "| paper | mug | 0 1 | 15.0% (30 / 200) | 40.0% (80 / 200) | 2.67x" in md
+    assert md.count("| yes |") == 1  # paper: 2.67x with a lower bound above 1.5x
+    # a file where the folder should be: one-line error, exit 2
+    (tmp_path / "afile").write_text("x")
+    assert main(["experiment", "pool", str(tmp_path / "s0"), "-o", str(tmp_path / "afile")]) == 2
+    assert "is a file; give a folder" in capsys.readouterr().err

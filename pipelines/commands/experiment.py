@@ -118,6 +118,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sel.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     sel.add_argument("--workers", type=int, default=1, help="local processes (default 1)")
     sel.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT")
+    pool = sub.add_parser(
+        "pool",
+        help="Table III over several seeds: per-seed rows and pooled ratios",
+        description=POOL_DOC,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    pool.add_argument(
+        "runs", nargs="+", type=Path, metavar="RUN", help="finished paper-sim folders"
+    )
+    pool.add_argument("-o", "--output", type=Path, required=True, help="folder for the tables")
     r = sub.add_parser(
         "real-robot",
         help="Sec. V-B: generality of pan parts on the knife and knife parts on the pan",
@@ -352,6 +362,28 @@ Example:
 """
 
 
+POOL_DOC = """Pool Table III over the seeds of several finished paper-sim runs.
+
+Reads each RUN/table3.csv and writes OUTPUT/table3.csv (every seed's rows: config, seed,
+object, the planner's and the transfer's counts, the seed's ratio with its 95% interval),
+OUTPUT/table3_pooled.csv and OUTPUT/table3_pooled.md (per configuration and object: the
+summed counts, the pooled ratio with its 95% Katz interval, the seeds' ratios).
+
+Example:
+  edgeparts experiment pool paper_sim_s0 paper_sim_s1 paper_sim_s2 -o results
+"""
+
+
+def run_pool_command(args: argparse.Namespace) -> int:
+    """Pool the runs' Table III and print the pooled table."""
+    from edgeparts.sim.pooling import read_table3, write_pooled
+
+    runs = [read_table3(r) for r in args.runs]
+    write_pooled(runs, args.output)
+    print((args.output / "table3_pooled.md").read_text(encoding="utf-8"))
+    return 0
+
+
 def run_select_command(args: argparse.Namespace) -> int:
     """Run the nested leave-one-out selection and print its table."""
     from edgeparts.sim.experiment import CANDIDATES, ExperimentConfig
@@ -389,6 +421,8 @@ def run(args: argparse.Namespace) -> int:
         return run_real_robot_command(args)
     if args.experiment == "select":
         return run_select_command(args)
+    if args.experiment == "pool":
+        return run_pool_command(args)
     from edgeparts.sim.experiment import CONFIGS, ExperimentConfig, dynamic_check, run_paper_sim
     from edgeparts.sim.simulate import SimSettings
 
