@@ -75,6 +75,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     name = args.held_out
     if name not in config.objects:
         parser.error(f"--held-out {name} is not one of the run's objects {config.objects}")
+    tc = tc.for_fold(name)  # a per-fold configuration (the default) ranks each fold its own way
     models = {o: io.load_model(args.run / "models" / f"{o}.npz") for o in config.objects}
     library = ObjectLibrary([models[o] for o in config.objects if o != name])
     started = time.perf_counter()

@@ -239,7 +239,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ok = int(done.success[j * len(base) : (j + 1) * len(base)].sum())
                 rows.append(_row("fragility", name, name, label, 0.0, "-", ok, len(base), math.nan))
                 print(f"{name:>10} {label:>15}: {ok:4d} / {len(base)} kept", flush=True)
+    whole = tc
     for f, held in enumerate(folds):
+        tc = whole.for_fold(held)  # a per-fold configuration (the default) has its own settings
         target = models[held]
         jobs: list[tuple[str, str, float, dict[str, np.ndarray], float]] = []
         dictionary = io.load_dictionary(args.run / "dictionaries" / tc.name / f"{held}.npz")
