@@ -2,10 +2,11 @@
 
 For each object (pybullet_data's mug, 864 triangles, and the four generated objects) this
 builds one DIRECT PyBullet client with the object as a static concave body and one
-kinematic Barrett-like hand, samples surface points with mesh normals, draws ``--grasps``
+kinematic Barrett hand, samples surface points with mesh normals, draws ``--grasps``
 surface-normal planner poses (:func:`edgeparts.sim.grasping.surface_normal_poses`), and then
 times, per grasp, everything that turns a pose into a score: :func:`execute_grasp` and
-:func:`ferrari_canny` at mu = 0.3, 8 cone edges, torque scale = the object's max radius.
+:func:`ferrari_canny` at mu = 0.3 on finger links and 0.2 on the palm (the experiment's
+per-contact friction), 8 cone edges, torque scale = the object's max radius.
 The one-time setup (mesh generation, client, hand URDF, surface samples, poses, centre of
 mass) is timed separately. Single process, one thread; the target is >= 50 grasps/s on the
 864-triangle mug.
@@ -38,6 +39,7 @@ from edgeparts.sim.grasping import GraspStatus, execute_grasp, surface_normal_po
 from edgeparts.sim.hand import Hand  # noqa: E402
 from edgeparts.sim.objects import Mesh, add_to_world, make_object, pybullet_mug  # noqa: E402
 from edgeparts.sim.quality import QualitySettings, ferrari_canny  # noqa: E402
+from edgeparts.sim.simulate import SimSettings  # noqa: E402
 from edgeparts.sim.surface import sample_surface  # noqa: E402
 
 OBJECTS = ("pybullet_mug", "goblet", "mug", "teapot", "wine_glass")
@@ -80,6 +82,7 @@ def run(name: str, grasps: int, seed: int, *, volume: bool = True) -> Row:
         centre = mesh.centre_of_mass()
         scale = mesh.max_radius(centre)
         settings = QualitySettings(mu=0.3)
+        sim = SimSettings()  # per-contact friction: finger links 0.3, palm 0.2 (GraspIt's)
         setup = time.perf_counter() - t0
         successes, contacts = 0, 0
         t1 = time.perf_counter()
@@ -87,7 +90,13 @@ def run(name: str, grasps: int, seed: int, *, volume: bool = True) -> Row:
             result = execute_grasp(client, hand, body, palm2obj)
             if result.status is GraspStatus.OK:
                 quality = ferrari_canny(
-                    result.positions, result.normals, centre, scale, settings, volume=volume
+                    result.positions,
+                    result.normals,
+                    centre,
+                    scale,
+                    settings,
+                    volume=volume,
+                    friction=sim.friction(result.fingers),
                 )
                 successes += quality.success
             contacts += result.n_contacts
@@ -114,8 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.grasps < 1:
         parser.error(f"--grasps must be >= 1, got {args.grasps}")
     rows = [run(name, args.grasps, args.seed, volume=not args.no_volume) for name in args.objects]
-    print(f"volume computed: {not args.no_volume}; mu = 0.3, 8 edges, threshold 0.05")
-    header = ("object", "triangles", "grasps", "seconds", "grasps/s", "success @ mu=0.3")
+    print(f"volume computed: {not args.no_volume}; mu = 0.3 (palm 0.2), 8 edges, threshold 0.05")
+    header = ("object", "triangles", "grasps", "seconds", "grasps/s", "success")
     print("| " + " | ".join((*header, "contacts", "setup s")) + " |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
