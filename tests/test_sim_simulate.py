@@ -326,3 +326,63 @@ def test_the_default_configuration_is_the_selection_per_fold():
     assert TransferConfig.from_dict(json.loads(json.dumps(DEFAULT.as_dict()))) == DEFAULT
     with pytest.raises(InputError, match="per_fold"):
         TransferConfig("x", per_fold=(("mug", "modes"),))
+
+
+def _benchmark(name):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_diagnostic_benchmarks_use_each_folds_own_configuration(tmp_path, capsys):
+    """part_oracle and transfer_decomposition on a run whose main configuration differs
+    per fold: each fold's candidates are read back from the fold's own checkpoint (a
+    ranking with other settings would be refused by the checkpoint's key)."""
+    from edgeparts.sim.experiment import CANDIDATES, TransferConfig
+
+    fallback = CANDIDATES["paper"]
+    per_fold = TransferConfig(
+        "mixed",
+        fallback.settings,
+        fallback.sample_bandwidth,
+        per_fold=(("mug", CANDIDATES["modes-level-sharp"]),),
+    )
+    config = ExperimentConfig(
+        objects=("goblet", "mug", "wine_glass"),
+        configs=(per_fold,),
+        n_grasps=300,
+        n_parts=2,
+        n_eval=10,
+        n_reference=5,
+        ks=(1,),
+        bc_samples=200,
+        n_points=300,
+        segments=12,
+    )
+    out = tmp_path / "run"
+    run_paper_sim(config, out, workers=1, log=None)
+    oracle = _benchmark("part_oracle")
+    table = tmp_path / "oracle.csv"
+    argv = [str(out), "--held-out", "mug", "--grasps", "4", "--csv", str(table)]
+    assert oracle.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "missing from the checkpoint" not in printed
+    with open(table, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["rank"]) for r in rows] == [1, 2]
+    assert all(r["source"] != "mug" and 0 <= int(r["success"]) <= 4 for r in rows)
+    decomposition = _benchmark("transfer_decomposition")
+    stages = tmp_path / "stages.csv"
+    argv = [str(out), "--held-out", "mug", "--grasps", "3", "--radii", "30", "--csv", str(stages)]
+    assert decomposition.main(argv) == 0
+    with open(stages, newline="") as f:
+        rows = list(csv.DictReader(f))
+    # the chosen part and one 30 mm bowl of each training object, four stages each
+    assert len(rows) == 3 * 4
+    assert {r["held_out"] for r in rows} == {"mug"}
+    assert all(0 <= int(r["successes"]) <= int(r["n"]) == 3 for r in rows)
