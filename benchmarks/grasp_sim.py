@@ -38,7 +38,7 @@ import pybullet as p  # noqa: E402
 from edgeparts.sim.grasping import GraspStatus, execute_grasp, surface_normal_poses  # noqa: E402
 from edgeparts.sim.hand import Hand  # noqa: E402
 from edgeparts.sim.objects import Mesh, add_to_world, make_object, pybullet_mug  # noqa: E402
-from edgeparts.sim.quality import QualitySettings, ferrari_canny  # noqa: E402
+from edgeparts.sim.quality import ferrari_canny  # noqa: E402
 from edgeparts.sim.simulate import SimSettings  # noqa: E402
 from edgeparts.sim.surface import sample_surface  # noqa: E402
 
@@ -81,8 +81,8 @@ def run(name: str, grasps: int, seed: int, *, volume: bool = True) -> Row:
         poses = surface_normal_poses(points, normals, grasps, rng)
         centre = mesh.centre_of_mass()
         scale = mesh.max_radius(centre)
-        settings = QualitySettings(mu=0.3)
-        sim = SimSettings()  # per-contact friction: finger links 0.3, palm 0.2 (GraspIt's)
+        sim = SimSettings()  # the experiment's: finger links 0.3, palm 0.2 (GraspIt's), 8 edges
+        settings = sim.quality()
         setup = time.perf_counter() - t0
         successes, contacts = 0, 0
         t1 = time.perf_counter()

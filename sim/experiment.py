@@ -45,7 +45,7 @@ from edgeparts.sim.simulate import (
     planner_points,
     simulate_grasps,
 )
-from edgeparts.sim.stats import RateRow, ratio_interval, write_table
+from edgeparts.sim.stats import RateRow, transfer_ratio, write_table
 
 __all__ = [
     "CANDIDATES",
@@ -549,12 +549,9 @@ def _write_table3(
         entry: dict[str, Any] = {"object": name, "planner": prow.rate, "own": own[name].rate}
         for tc in config.configs:
             trow = transferred[tc.name][name]
-            if prow.successes:
-                ratio, low, high = ratio_interval(
-                    trow.successes, trow.total, prow.successes, prow.total
-                )
-            else:
-                ratio, low, high = math.inf, math.nan, math.inf
+            ratio, low, high = transfer_ratio(
+                trow.successes, trow.total, prow.successes, prow.total
+            )
             cells.append(f"{100 * trow.rate:.1f}% | {ratio:.2f}x ({low:.2f}-{high:.2f})")
             csv.append(
                 f"{tc.name},{config.seed},{name},{prow.successes},{prow.total},"

@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.io.files import write_text_atomic
-from edgeparts.sim.stats import ratio_interval
+from edgeparts.sim.stats import transfer_ratio
 
 __all__ = ["COLUMNS", "pool_table3", "read_table3", "write_pooled"]
 
@@ -112,10 +111,7 @@ def read_table3(path: str | Path) -> list[dict[str, Any]]:
 
 
 def _ratio(counts: dict[str, Any]) -> tuple[float, float, float]:
-    """Transfer / planner with its 95% Katz interval (inf when the planner never succeeded)."""
-    if counts["planner_successes"] == 0:
-        return math.inf, math.nan, math.inf
-    return ratio_interval(
+    return transfer_ratio(
         counts["transfer_successes"],
         counts["transfer_n"],
         counts["planner_successes"],

@@ -33,6 +33,7 @@ __all__ = [
     "csv_table",
     "markdown_table",
     "ratio_interval",
+    "transfer_ratio",
     "write_table",
 ]
 
@@ -160,6 +161,19 @@ def ratio_interval(
     centre = math.log((k_eff / na) / (kb / nb))
     low = 0.0 if ka == 0 else math.exp(centre - spread)
     return ratio, low, math.exp(centre + spread)
+
+
+def transfer_ratio(
+    transfer_successes: int, transfer_n: int, planner_successes: int, planner_n: int
+) -> tuple[float, float, float]:
+    """Table III's ratio, transfer rate / planner rate, with its 95% Katz interval.
+
+    As :func:`ratio_interval`, except that a planner without a success gives
+    ``(inf, nan, inf)`` instead of an error, so that a table can still be written.
+    """
+    if planner_successes == 0:
+        return math.inf, math.nan, math.inf
+    return ratio_interval(transfer_successes, transfer_n, planner_successes, planner_n)
 
 
 @dataclass(frozen=True)

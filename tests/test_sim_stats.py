@@ -344,3 +344,13 @@ def test_write_pooled_files_and_cli(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     assert main(["experiment", "pool", str(tmp_path / "s0"), "-o", str(tmp_path / "afile")]) == 2
     assert "is a file; give a folder" in capsys.readouterr().err
+
+
+def test_transfer_ratio_is_katz_and_tolerates_a_planner_without_success():
+    from edgeparts.sim.stats import transfer_ratio
+
+    assert transfer_ratio(30, 100, 10, 100) == ratio_interval(30, 100, 10, 100)
+    ratio, low, high = transfer_ratio(3, 10, 0, 100)
+    assert ratio == math.inf
+    assert math.isnan(low)
+    assert high == math.inf
