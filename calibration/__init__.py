@@ -5,6 +5,8 @@
 - :mod:`~edgeparts.calibration.plots`: the report's figures (reprojection errors, coverage);
 - :mod:`~edgeparts.calibration.refine`: pycolmap rig bundle adjustment;
 - :mod:`~edgeparts.calibration.handeye`: hand-eye calibration (AX = XB) and its residuals;
+- :mod:`~edgeparts.calibration.workflow`: board images (files or a recording) in, a folder of
+  calibration files out (what ``edgeparts calibrate`` runs);
 - :mod:`~edgeparts.calibration.synthetic`: exact rendered boards for tests and benchmarks.
 
 See ``docs/calibration.md``. Submodules load on first use.
@@ -41,6 +43,11 @@ _EXPORTS = {
     "calibrate_hand_eye": "handeye",
     "hand_eye_report": "handeye",
     "read_robot_poses": "handeye",
+    "HandEyeResult": "workflow",
+    "StereoResult": "workflow",
+    "calibrate_hand_eye_folder": "workflow",
+    "calibrate_stereo_bag": "workflow",
+    "calibrate_stereo_folder": "workflow",
     "random_board_poses": "synthetic",
     "render_board": "synthetic",
 }

@@ -1,4 +1,5 @@
-"""edgeparts.calibration.handeye and ``edgeparts calibrate hand-eye`` with a known X."""
+"""edgeparts.calibration.handeye, its workflow and ``edgeparts calibrate hand-eye`` with a
+known X."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from edgeparts.calibration import (
     read_robot_poses,
     render_board,
 )
+from edgeparts.calibration.workflow import calibrate_hand_eye_folder, symmetric_board_warning
 from edgeparts.camera import CameraInfo, write_camera_info
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.geometry import (
@@ -186,6 +188,58 @@ def test_read_robot_poses_rejects_bad_files(tmp_path, text, match):
         read_robot_poses(tmp_path / "missing.csv")
 
 
+# ----------------------------------------------------------------------------- the workflow
+
+
+def test_folder_workflow_recovers_x_and_writes_hand_eye_json(recording, scene):
+    out = recording / "out"
+    result = calibrate_hand_eye_folder(
+        recording / "poses.csv", str(recording / "he" / "*.png"), recording / "cam.yaml",
+        BOARD, out, method="park",
+    )  # fmt: skip
+    assert result.files == (out / "hand_eye.json",)
+    assert result.report == json.loads((out / "hand_eye.json").read_text())
+    assert (result.images_total, result.images_used) == (N_VIEWS + 1, N_VIEWS)
+    assert result.calibration.transform.shape == (4, 4)
+    t_err, r_err = errors(result.calibration.transform, scene["X"])
+    assert t_err < 0.5e-3
+    assert r_err < 0.05
+    assert result.report["parameters"]["method"] == "park"
+    assert result.report["warnings"] == []
+    with pytest.raises(InputError, match=r"Refusing to overwrite .*hand_eye.json.*force=True"):
+        calibrate_hand_eye_folder(
+            recording / "poses.csv", str(recording / "he" / "*.png"), recording / "cam.yaml",
+            BOARD, out,
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"min_poses": 11}, r"at least 11 images with a robot pose \(min_poses\), found 10 of 11"),
+        ({"min_poses": 2}, r"min_poses to be an int >= 3, got 2"),
+        ({"images": "none*.png"}, r"No image files match images"),
+        ({"method": "nope"}, r"Unknown .*'nope'"),
+    ],
+)  # fmt: skip
+def test_folder_workflow_errors_name_the_input_and_write_nothing(recording, change, match):
+    images = str(recording / "he" / change.pop("images", "*.png"))
+    out = recording / "out"
+    with pytest.raises(InputError, match=match) as info:
+        calibrate_hand_eye_folder(
+            recording / "poses.csv", images, recording / "cam.yaml", BOARD, out, **change
+        )
+    assert "\n" not in str(info.value)
+    assert not out.exists()
+
+
+def test_symmetric_boards_are_warned_about():
+    assert symmetric_board_warning(BOARD) is None  # 9 + 6 is odd
+    warning = symmetric_board_warning(Checkerboard(8, 6, 0.03))
+    assert warning is not None
+    assert "8x6 board looks the same turned by 180 degrees" in warning
+
+
 # ----------------------------------------------------------------------------- the command
 
 
@@ -248,7 +302,7 @@ def test_command_writes_hand_eye_json(recording, scene, capsys):
 @pytest.mark.parametrize(
     ("extra", "edit", "match"),
     [
-        (("--min-poses", "11"), None, r"at least --min-poses 11 images .* found 10 of 11"),
+        (("--min-poses", "11"), None, r"at least 11 images .*\(min_poses\), found 10 of 11"),
         ((), "no_images", r"No image files match --images"),
         ((), "wrong_size", r"320x240 as in its camera_info, got 640x480"),
         ((), "bad_csv", r"header"),

@@ -1,5 +1,6 @@
-"""edgeparts.calibration.stereo and refine, and ``edgeparts calibrate stereo``, on rendered
-checkerboards with known intrinsics and baseline (640 x 480, fx 600, baseline 90 mm)."""
+"""edgeparts.calibration.stereo, refine and the stereo workflows, and ``edgeparts calibrate
+stereo``, on rendered checkerboards with known intrinsics and baseline (640 x 480, fx 600,
+baseline 90 mm)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,11 @@ from edgeparts.calibration import (
 )
 from edgeparts.calibration.plots import corner_coverage, coverage_figure, reprojection_figure
 from edgeparts.calibration.stereo import rectified_preview, reprojection_errors
+from edgeparts.calibration.workflow import (
+    STEREO_FILES,
+    calibrate_stereo_bag,
+    calibrate_stereo_folder,
+)
 from edgeparts.camera import CameraInfo, StereoRig, read_camera_info
 from edgeparts.errors import InputError
 from edgeparts.pipelines.commands import calibrate as command
@@ -171,6 +177,105 @@ def test_outlier_pairs_are_dropped(dataset):
     assert "reprojection RMS" in calibration.rejected[0][1]
     assert 5 not in calibration.pairs
     assert abs(calibration.baseline - BASELINE) < 5e-5
+
+
+# ----------------------------------------------------------------------------- the workflow
+
+
+def test_folder_workflow_recovers_the_rig_and_writes_every_file(dataset, tmp_path):
+    folder, out = dataset["folder"], tmp_path / "calib"
+    result = calibrate_stereo_folder(
+        str(folder / "left*.png"), str(folder / "right*.png"), BOARD, out, refine=False
+    )
+    assert result.files == tuple(out / name for name in STEREO_FILES)
+    assert sorted(p.name for p in out.iterdir()) == sorted(STEREO_FILES)
+    assert result.report == json.loads((out / "report.json").read_text())
+    assert result.pairs_total == result.report["pairs_used"] == N_PAIRS
+    assert result.calibration.pairs.shape == (N_PAIRS,)
+    assert abs(result.rig.baseline - BASELINE) < 5e-5
+    np.testing.assert_allclose(result.rig.left.K, KL, rtol=1e-3, atol=0.5)
+    np.testing.assert_allclose(read_camera_info(out / "left.yaml").K, result.rig.left.K)
+    assert result.report["parameters"]["left"] == str(folder / "left*.png")
+    assert result.report["parameters"]["refine"] is False
+    # The same pairs given as files: the same calibration; an existing output needs force.
+    lefts = sorted(folder.glob("left*.png"))
+    rights = sorted(folder.glob("right*.png"))
+    with pytest.raises(InputError, match=r"Refusing to overwrite the outputs in .*force=True"):
+        calibrate_stereo_folder(lefts, rights, BOARD, out, refine=False)
+    again = calibrate_stereo_folder(lefts, rights, BOARD, out, refine=False, force=True)
+    assert again.report["parameters"]["left"] == [str(p) for p in lefts]
+    assert again.report["rms_stereo_px"] == result.report["rms_stereo_px"]
+    assert again.report["baseline_m"] == result.report["baseline_m"]
+
+
+def test_folder_workflow_ticks_progress_once_per_pair(dataset, tmp_path):
+    ticks = []
+
+    def progress(description, total):
+        ticks.append((description, total))
+        return lambda: ticks.append("tick")
+
+    folder = dataset["folder"]
+    lefts, rights = sorted(folder.glob("left*.png"))[:4], sorted(folder.glob("right*.png"))[:4]
+    calibrate_stereo_folder(
+        lefts, rights, BOARD, tmp_path / "c", min_pairs=3, refine=False, progress=progress
+    )
+    assert ticks == [("stereo pairs", 4), *["tick"] * 4]
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"right": 2}, r"as many right as left images .* got 3 left and 2 right"),
+        ({"min_pairs": 2}, r"min_pairs to be an int >= 3, got 2"),
+        ({"min_pairs": 4}, r"9x6 board in both images of at least 4 pairs \(min_pairs\), "
+                           r"found it in 3 of 3"),
+        ({"alpha": -0.5}, r"alpha to be -1 .* or in 0..1, got -0.5"),
+        ({"max_pair_rms": 0.0}, r"max_pair_rms to be a finite number > 0"),
+        ({"left": "nothing*.png"}, r"No image files match left '.*nothing\*.png'"),
+        ({"left": []}, r"Expected left to name at least one image file"),
+    ],
+)  # fmt: skip
+def test_folder_workflow_errors_name_the_input_in_one_line_and_write_nothing(
+    dataset, tmp_path, change, match
+):
+    folder = dataset["folder"]
+    options = {"min_pairs": 3, "refine": False}
+    options |= {k: v for k, v in change.items() if k in ("min_pairs", "alpha", "max_pair_rms")}
+    left = change.get("left", sorted(folder.glob("left*.png"))[:3])
+    if isinstance(left, str):
+        left = str(folder / left)
+    right = sorted(folder.glob("right*.png"))[: change.get("right", 3)]
+    out = tmp_path / "never"
+    with pytest.raises(InputError, match=match) as info:
+        calibrate_stereo_folder(left, right, BOARD, out, **options)
+    assert "\n" not in str(info.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nor a temporary folder
+
+
+def test_folder_workflow_refuses_a_file_as_output_and_a_missing_parent(dataset, tmp_path):
+    folder = dataset["folder"]
+    (tmp_path / "file").write_text("x")
+    for out, match in (
+        (tmp_path / "file", r"Output .*file is a file; give a folder"),
+        (tmp_path / "no" / "out", r"folder .*no does not exist"),
+    ):
+        with pytest.raises(InputError, match=match):
+            calibrate_stereo_folder(str(folder / "left*"), str(folder / "right*"), BOARD, out)
+
+
+def test_bag_workflow_errors_name_the_recording(dataset, tmp_path):
+    with pytest.raises(InputError, match=r"Recording .*missing.bag: no such file"):
+        calibrate_stereo_bag(tmp_path / "missing.bag", BOARD, tmp_path / "out")
+    lonely = tmp_path / "lonely.bag"
+    with RecordingWriter(lonely) as writer:
+        writer.write_image(1, "left", dataset["left"][0], "stereo_left")
+        writer.write_image(9_000_000_000, "right", dataset["right"][0], "stereo_left")
+    with pytest.raises(InputError, match=r"stereo pairs in .*lonely.bag, found none \(1 left"):
+        calibrate_stereo_bag(lonely, BOARD, tmp_path / "out")
+    with pytest.raises(InputError, match=r"max_pairs to be an int >= 3, got 2"):
+        calibrate_stereo_bag(lonely, BOARD, tmp_path / "out", max_pairs=2)
+    assert not (tmp_path / "out").exists()
 
 
 # ----------------------------------------------------------------------------- the command
@@ -391,7 +496,7 @@ def bad_inputs(dataset, tmp_path):
 @pytest.mark.parametrize(
     ("case", "match"),
     [
-        ({"extra": ("--min-pairs", "4")}, r"at least --min-pairs 4 pairs, found it in 3 of 3"),
+        ({"extra": ("--min-pairs", "4")}, r"at least 4 pairs \(min_pairs\), found it in 3 of 3"),
         (
             {"board": "8x5", "extra": ("--min-pairs", "3", "--detector", "classic")},
             r"8x5 board in both images .* found it in 0 of 3",
