@@ -24,7 +24,6 @@ from edgeparts.pipelines.commands.common import (
     HelpFormatter,
     Parser,
     StdoutClosedError,
-    force_context,
     progress_output,
 )
 
@@ -103,8 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     prefix = f"edgeparts {args.command}: error:"
     try:
-        quiet, force = bool(getattr(args, "quiet", False)), bool(getattr(args, "force", False))
-        with progress_output(quiet=quiet), force_context(force):
+        with progress_output(quiet=bool(getattr(args, "quiet", False))):
             code = int(args._run(args))
         try:
             sys.stdout.flush()

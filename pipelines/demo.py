@@ -8,9 +8,10 @@ transferred to a held-out cone with the same handle, scored by how many land nea
 the paper's simulated experiment (Sec. V-A) at a reduced scale: PyBullet grasps on three
 generated objects, parts learned without each, transferred grasps executed and scored.
 Then stereo perception (Sec. V-B's visual models): a rig calibrated from rendered
-checkerboards (``edgeparts calibrate stereo``), a rendered stereo pair of a textured mug,
-its 3D edge primitives scored against the renderer's exact ground truth, and the axial edge
-density built from them. Then the real-data pipeline on the bundled recordings
+checkerboards (:func:`edgeparts.calibration.calibrate_stereo_folder`, what ``edgeparts
+calibrate stereo`` runs), a rendered stereo pair of a textured mug, its 3D edge primitives
+scored against the renderer's exact ground truth, and the axial edge density built from
+them. Then the real-data pipeline on the bundled recordings
 (``sample_data/``, installed as the package data ``edgeparts.sample_data``: a simulated
 robot exploring a pan, a knife and a mug, recorded as ROS1 and ROS2 bags): each is ingested
 (stereo edges, tf, the gtsam grasp refinement) and checked against its ground truth; parts
@@ -148,7 +149,12 @@ def _timed(fn, *args):
 
 
 def run_demo(
-    output: Path, *, seed: int = 0, n_points: int = 2000, sample_data: Path | None = None
+    output: Path,
+    *,
+    seed: int = 0,
+    n_points: int = 2000,
+    sample_data: Path | None = None,
+    force: bool = False,
 ) -> DemoReport:
     """Run the demo, writing its files under ``output``.
 
@@ -163,6 +169,9 @@ def run_demo(
     sample_data : Path, optional
         Folder of the sample recordings ``pan.bag``, ``knife.mcap`` and ``mug.db3`` (default
         :func:`sample_data_dir`, the bundled ones).
+    force : bool
+        Replace the outputs of an earlier run in ``output`` where a step refuses to
+        overwrite them (the stereo rig's calibration files); without it they are an error.
 
     Returns
     -------
@@ -171,7 +180,8 @@ def run_demo(
     Raises
     ------
     InputError
-        If a sample recording is missing (checked before any work).
+        If a sample recording is missing (checked before any work), or an earlier run's
+        calibration files are in ``output`` and ``force`` is not given.
     """
     sample_data = check_sample_data(sample_data_dir() if sample_data is None else sample_data)
     rng = np.random.default_rng(seed)
@@ -242,7 +252,7 @@ def run_demo(
     report.files.extend(files)
 
     _demo_parts(output, seed, rng, report)
-    _demo_stereo(output / "stereo", seed, report)
+    _demo_stereo(output / "stereo", seed, report, force=force)
     _demo_simulation(output / "paper_sim", seed, report)
     _demo_bags(output / "bags", sample_data, seed, report)
     report.files.append(_write_report(output / "report.md", report, seed))
@@ -435,19 +445,18 @@ def _demo_bags(output: Path, sample_data: Path, seed: int, report: DemoReport) -
         report.files.append(output / "real_robot" / fig)
 
 
-def _demo_stereo(output: Path, seed: int, report: DemoReport) -> None:
-    """Calibrate a rendered rig, then build a mug's edge density from one stereo pair."""
-    import contextlib
-    import io as stdio
+def _demo_stereo(output: Path, seed: int, report: DemoReport, *, force: bool) -> None:
+    """Calibrate a rendered rig, then build a mug's edge density from one stereo pair.
 
+    ``force``: the rig folder's calibration files of an earlier run may be replaced.
+    """
     import cv2
 
-    from edgeparts.calibration import Checkerboard
+    from edgeparts.calibration import Checkerboard, calibrate_stereo_folder
     from edgeparts.calibration.synthetic import random_board_poses, render_board
     from edgeparts.camera import CameraInfo, StereoRig, read_camera_info
     from edgeparts.edges import draw_matches, edge_density, stereo_edges, write_edges_ply
     from edgeparts.io.files import write_bytes_atomic
-    from edgeparts.pipelines.cli import main
     from edgeparts.sim import render
 
     rng = np.random.default_rng([seed, 5])
@@ -466,14 +475,13 @@ def _demo_stereo(output: Path, seed: int, report: DemoReport) -> None:
             image = render_board(camera, board, pose)
             write_bytes_atomic(boards / f"{side}_{i:02d}.png", _png(cv2, image))
     rig_dir = output / "rig"
-    argv = ["calibrate", "stereo", "--left", str(boards / "left_*.png")]
-    argv += ["--right", str(boards / "right_*.png"), "--board", "9x6", "--square", "0.025"]
-    argv += ["-o", str(rig_dir)]
-    with contextlib.redirect_stdout(stdio.StringIO()), contextlib.redirect_stderr(stdio.StringIO()):
-        code = main(argv)
-    if code != 0:
-        msg = f"the demo's stereo calibration failed with exit code {code}"
-        raise RuntimeError(msg)
+    calibrate_stereo_folder(
+        str(boards / "left_*.png"),
+        str(boards / "right_*.png"),
+        Checkerboard.parse("9x6", 0.025),
+        rig_dir,
+        force=force,
+    )
     rig = StereoRig(
         read_camera_info(rig_dir / "left.yaml"), read_camera_info(rig_dir / "right.yaml")
     )

@@ -54,6 +54,39 @@ def test_demo_runs_and_writes_its_files(tmp_path, capsys):
     assert len(edges) >= 20
 
 
+class _StopError(Exception):
+    pass
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_demo_passes_force_on_to_the_library_calls(tmp_path, monkeypatch, force):
+    # No context variable: `edgeparts demo --force` gives run_demo force=True, and the
+    # demo gives it to the calibration workflow, which would refuse existing outputs.
+    import edgeparts.calibration
+    from edgeparts.pipelines import demo
+    from edgeparts.pipelines.commands import demo as command
+
+    given = {}
+
+    def fake_run_demo(output, *, seed, sample_data, force):
+        given["run_demo"] = force
+        report = demo.DemoReport()
+        report.add("step", "result")
+        return report
+
+    def fake_calibrate(*args, force, **kwargs):
+        given["calibrate"] = force
+        raise _StopError
+
+    monkeypatch.setattr(command, "run_demo", fake_run_demo)
+    argv = ["demo", "--output", str(tmp_path / "out")] + (["--force"] if force else [])
+    assert main(argv) == 0
+    monkeypatch.setattr(edgeparts.calibration, "calibrate_stereo_folder", fake_calibrate)
+    with pytest.raises(_StopError):
+        demo._demo_stereo(tmp_path / "stereo", 0, demo.DemoReport(), force=force)
+    assert given == {"run_demo": force, "calibrate": force}
+
+
 @pytest.fixture
 def density_file(tmp_path):
     rng = np.random.default_rng(0)

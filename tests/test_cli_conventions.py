@@ -315,11 +315,6 @@ def test_resuming_a_checkpointed_job_is_not_an_overwrite(tmp_path):
     with pytest.raises(InputError, match=r"holds table3\.md"):
         common.check_output_folder(folder, force=False, outputs=("*.md",))
     assert common.check_output_folder(folder, force=True, outputs=("*.md",)) == folder
-    # A command run by a command given --force (the demo's calibration) may replace too.
-    with common.force_context(True):
-        assert common.check_output_folder(folder, force=False, outputs=("*.md",)) == folder
-    with pytest.raises(InputError, match="Refusing"):
-        common.check_output_folder(folder, force=False, outputs=("*.md",))
 
 
 def test_an_interrupted_learn_resumes_without_force(base, tmp_path, capsys):

@@ -158,15 +158,62 @@ def test_ingest_replay_is_an_alias_of_ingest_replay_module():
 
 
 # Commands are thin (STYLE.md, "Commands"): nothing but the CLI uses them, so a workflow or a
-# file format a command defines cannot become a library dependency. ``python -m edgeparts``
-# runs the CLI. The demo runs ``edgeparts calibrate stereo`` in-process for its rig: the
-# stereo calibration from image files (detection, epipolar checks, report, figures) is still
-# the command's own workflow, not a library function.
-COMMAND_USERS = {
-    "edgeparts/__main__.py": {"edgeparts.pipelines.cli"},
-    "pipelines/demo.py": {"edgeparts.pipelines.cli"},
-}
+# file format a command defines cannot become a library dependency. In pipelines/, only
+# cli.py and commands/ import them (the demo calls library functions); elsewhere only
+# ``python -m edgeparts`` imports the CLI, which it runs.
+COMMAND_USERS = {"edgeparts/__main__.py": {"edgeparts.pipelines.cli"}}
 COMMAND_MODULES = ("edgeparts.pipelines.commands", "edgeparts.pipelines.cli")
+
+
+def _command_imports(path: Path, rel: str) -> list[str]:
+    """The modules of COMMAND_MODULES that ``path`` imports, relative imports resolved,
+    and those it names in a literal ``importlib.import_module("...")``."""
+    folders = Path(rel).parent.parts  # calibration/, sim/, pipelines/ are edgeparts.<folder>
+    package = ".".join(folders if folders[0] == "edgeparts" else ("edgeparts", *folders))
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    names = set(imported_modules(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level > 0:
+            base = package.split(".")
+            base = base[: len(base) - (node.level - 1)] if node.level > 1 else base
+            module = ".".join([*base, *([node.module] if node.module else [])])
+            names.add(module)
+            names.update(f"{module}.{alias.name}" for alias in node.names)
+        elif (
+            isinstance(node, ast.Call)
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+            and (getattr(node.func, "attr", None) or getattr(node.func, "id", None))
+            in ("import_module", "__import__")
+        ):
+            names.add(node.args[0].value)
+    return sorted(
+        name
+        for name in names
+        if any(name == m or name.startswith(m + ".") for m in COMMAND_MODULES)
+    )
+
+
+def test_the_command_import_check_sees_relative_and_dynamic_imports(tmp_path):
+    module = tmp_path / "m.py"
+    module.write_text(
+        "import importlib\n"
+        "from .commands import calibrate\n"
+        "from . import cli\n"
+        "importlib.import_module('edgeparts.pipelines.commands.demo')\n"
+    )
+    assert _command_imports(module, "pipelines/demo.py") == [
+        "edgeparts.pipelines.cli",
+        "edgeparts.pipelines.commands",
+        "edgeparts.pipelines.commands.calibrate",
+        "edgeparts.pipelines.commands.demo",
+    ]
+    module.write_text("from ..pipelines.cli import main\nfrom edgeparts.pipelines import cli\n")
+    assert _command_imports(module, "sim/x.py") == [
+        "edgeparts.pipelines.cli",
+        "edgeparts.pipelines.cli.main",
+    ]
 
 
 def test_only_the_cli_imports_the_commands():
@@ -176,12 +223,12 @@ def test_only_the_cli_imports_the_commands():
             rel = path.relative_to(ROOT).as_posix()
             if rel == "pipelines/cli.py" or rel.startswith("pipelines/commands/"):
                 continue
-            for name in sorted(imported_modules(path)):
-                hit = next(
-                    (m for m in COMMAND_MODULES if name == m or name.startswith(m + ".")), None
-                )
-                if hit is not None and hit not in COMMAND_USERS.get(rel, set()):
-                    offenders.append(f"{rel} imports {name}")
+            allowed = COMMAND_USERS.get(rel, set())
+            offenders += [
+                f"{rel} imports {name}"
+                for name in _command_imports(path, rel)
+                if not any(name == a or name.startswith(a + ".") for a in allowed)
+            ]
     assert offenders == []
 
 

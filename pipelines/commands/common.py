@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import contextvars
 import functools
 import glob
 import json
@@ -52,7 +51,6 @@ __all__ = [
     "check_int",
     "check_output_file",
     "check_output_folder",
-    "force_context",
     "progress_output",
 ]
 
@@ -130,21 +128,6 @@ def add_common(
 
 
 # ------------------------------------------------------------------------------ checks
-
-#: --force of the command that is running, inherited by the commands it runs in-process
-#: (``edgeparts demo`` runs ``edgeparts calibrate`` into its own folder).
-_FORCE: contextvars.ContextVar[bool] = contextvars.ContextVar("edgeparts_force", default=False)
-
-
-@contextlib.contextmanager
-def force_context(force: bool) -> Iterator[None]:
-    """While the block runs, outputs may be replaced if ``force`` or an enclosing command's
-    --force allows it."""
-    token = _FORCE.set(_FORCE.get() or bool(force))
-    try:
-        yield
-    finally:
-        _FORCE.reset(token)
 
 
 def check_int(flag: str, value: object, *, low: int, high: int | None = None) -> int:
@@ -245,7 +228,6 @@ def check_output_file(
         A wrong suffix, a parent folder that does not exist, an existing folder where a
         file is expected, or an existing output without ``force``.
     """
-    force = force or _FORCE.get()
     allowed = tuple(suffixes or ())
     if allowed and path.suffix.lower() not in allowed:
         msg = f"Expected {flag} to end in {' or '.join(allowed)}, got {path}."
@@ -291,7 +273,6 @@ def check_output_folder(
         A file where the folder should be, a parent folder that does not exist, or a folder
         already holding outputs, without ``force`` (and without ``resume``'s marker).
     """
-    force = force or _FORCE.get()
     if path.exists() and not path.is_dir():
         msg = f"{flag} {path} is a file; give a folder."
         raise InputError(msg)

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     data = check(args)
     console = Console(args)
     console.status(f"edgeparts demo: seed {args.seed}, writing to {args.output}/")
-    report = run_demo(args.output, seed=args.seed, sample_data=data)
+    report = run_demo(args.output, seed=args.seed, sample_data=data, force=args.force)
     console.result(report.table())
     console.result("files:\n" + "\n".join(f"  {path}" for path in report.files))
     console.summary(
