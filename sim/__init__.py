@@ -8,7 +8,9 @@ dynamic lift-and-shake oracle (:mod:`~edgeparts.sim.dynamics`), batches of simul
 and object models (:mod:`~edgeparts.sim.simulate`) and the leave-one-out experiment of the
 paper's Sec. V-A (:mod:`~edgeparts.sim.experiment`, its nested leave-one-out choice of
 settings :mod:`~edgeparts.sim.selection`, tables via :mod:`~edgeparts.sim.stats`, seeds
-pooled by :mod:`~edgeparts.sim.pooling`),
+pooled by :mod:`~edgeparts.sim.pooling`, its output folder's layout
+:mod:`~edgeparts.sim.run_layout`, a finished run read back by
+:mod:`~edgeparts.sim.finished_run`),
 and textured stereo scenes with exact edge ground truth for perception tests and benchmarks
 (:mod:`~edgeparts.sim.render`, scenes in :mod:`~edgeparts.sim.scenes`, patterns and UV maps
 in :mod:`~edgeparts.sim.textures`).

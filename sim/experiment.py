@@ -6,7 +6,8 @@ default), transfer grasps to the held-out object from its visual model alone (Eq
 the best part (K = 1, Table I) and with the K best, execute grasps sampled from the
 transferred density, and compare the rates (Table III).
 
-Everything lands in one output folder, with checkpoints, so an interrupted run resumes:
+Everything lands in one output folder, with checkpoints, so an interrupted run resumes (the
+folder's layout is :class:`edgeparts.sim.run_layout.RunLayout`):
 
 - ``models/NAME.npz`` training models, ``dictionaries/NAME.npz`` parts learned without NAME;
 - ``table1.md/.csv`` (K = 1), ``table1_k{K}.md/.csv``, ``table2.md/.csv``,
@@ -36,6 +37,7 @@ from edgeparts.parallel import run_tasks, task_seeds
 from edgeparts.parts import PoseSource, TransferSettings, rank_parts, transfer
 from edgeparts.pose import AlignmentOptions
 from edgeparts.sim.objects import OBJECTS, Mesh
+from edgeparts.sim.run_layout import RunLayout
 from edgeparts.sim.simulate import (
     GraspBatch,
     SimSettings,
@@ -360,7 +362,7 @@ def load_run(output: str | Path) -> tuple[ExperimentConfig, dict[str, Any]]:
     InputError
         If the folder holds no finished run of this version.
     """
-    path = Path(output) / "experiment.json"
+    path = RunLayout(output).experiment_json
     if not path.is_file():
         msg = f"{output}: no experiment.json; give the folder of a finished paper-sim run."
         raise InputError(msg)
@@ -428,7 +430,7 @@ def training_model(
         settings=config.sim,
         workers=workers,
         scheduler=scheduler,
-        checkpoint=out / "checkpoints" / f"grasps-{mesh.name}",
+        checkpoint=RunLayout(out).grasps_checkpoint(mesh.name),
         progress=f"grasps on {mesh.name}",
         restart=restart,
     )
@@ -443,8 +445,9 @@ def training_model(
         grasp_bandwidth=config.grasp_bandwidth,
         metadata={"settings": config.sim.as_dict(), "seed": config.seed},
     )
-    (out / "models").mkdir(parents=True, exist_ok=True)
-    io.save_model(out / "models" / f"{mesh.name}.npz", model)
+    layout = RunLayout(out)
+    layout.models.mkdir(parents=True, exist_ok=True)
+    io.save_model(layout.model(mesh.name), model)
     ok = int(grasps.success.sum())
     _say(log, f"{mesh.name}: {ok} of {len(grasps)} surface-normal grasps succeeded")
     return model, grasps
@@ -605,6 +608,7 @@ def _fold(
 ) -> tuple[dict[str, Any], dict[int, RateRow]]:
     """Rank parts without ``name``, transfer to it with every K and execute the grasps."""
     tc = tc.for_fold(name)
+    layout = RunLayout(out)
     library = ObjectLibrary([models[o] for o in config.objects if o != name])
     dictionary, report = rank_parts(
         library,
@@ -615,12 +619,12 @@ def _fold(
         n_samples=config.bc_samples,
         workers=workers,
         scheduler=scheduler,
-        checkpoint=out / "checkpoints" / tc.name / f"parts-without-{name}",
+        checkpoint=layout.parts_checkpoint(tc.name, name),
         progress=f"parts for {name} ({tc.name})",
         restart=restart,
     )
-    (out / "dictionaries" / tc.name).mkdir(parents=True, exist_ok=True)
-    io.save_dictionary(out / "dictionaries" / tc.name / f"{name}.npz", dictionary)
+    layout.dictionary(tc.name, name).parent.mkdir(parents=True, exist_ok=True)
+    io.save_dictionary(layout.dictionary(tc.name, name), dictionary)
     fold: dict[str, Any] = {
         "held_out": name,
         "config": tc.as_dict(),
@@ -649,7 +653,7 @@ def _fold(
             settings=config.sim,
             workers=workers,
             scheduler=scheduler,
-            checkpoint=out / "checkpoints" / tc.name / f"transfer-k{k}-{name}",
+            checkpoint=layout.transfer_checkpoint(tc.name, k, name),
             progress=f"transferred grasps on {name} (K={k}, {tc.name})",
             restart=restart,
         )
@@ -702,8 +706,9 @@ def run_paper_sim(
         The contents of ``experiment.json``.
     """
     out = Path(output)
-    for sub in ("models", "dictionaries", "checkpoints"):
-        (out / sub).mkdir(parents=True, exist_ok=True)
+    layout = RunLayout(out)
+    for folder in (layout.models, layout.dictionaries, layout.checkpoints):
+        folder.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     meshes = experiment_meshes(config)
     models: dict[str, ObjectModel] = {}
@@ -763,7 +768,7 @@ def run_paper_sim(
             settings=config.sim,
             workers=workers,
             scheduler=scheduler,
-            checkpoint=out / "checkpoints" / config.main.name / f"own-{name}",
+            checkpoint=layout.own_checkpoint(config.main.name, name),
             progress=f"grasps from {name}'s own g_o",
             restart=restart,
         )
@@ -811,7 +816,7 @@ def run_paper_sim(
         "paper": {k: {n: list(v) for n, v in t.items()} for k, t in PAPER_TABLES.items()},
         "wall_time_s": time.perf_counter() - started,
     }
-    write_text_atomic(out / "experiment.json", json.dumps(result, indent=2) + "\n")
+    write_text_atomic(layout.experiment_json, json.dumps(result, indent=2) + "\n")
     return result
 
 
@@ -870,14 +875,15 @@ def dynamic_check(
     from edgeparts.sim.grasping import GraspStatus
 
     out = Path(output)
+    layout = RunLayout(out)
     meshes = experiment_meshes(config)
     tasks = []
     for name in config.objects:
         for kind, folder in (
-            ("planner", f"grasps-{name}"),
-            ("transfer", f"{config.main.name}/transfer-k1-{name}"),
+            ("planner", layout.grasps_checkpoint(name)),
+            ("transfer", layout.transfer_checkpoint(config.main.name, 1, name)),
         ):
-            batch = load_batches(out / "checkpoints" / folder, config.sim.threshold)
+            batch = load_batches(folder, config.sim.threshold)
             ok = batch.status == list(GraspStatus).index(GraspStatus.OK)
             executed = batch.requested[ok][:n]
             for start in range(0, len(executed), 25):

@@ -45,6 +45,7 @@ from edgeparts.sim.experiment import (
     experiment_meshes,
     training_model,
 )
+from edgeparts.sim.run_layout import RunLayout
 from edgeparts.sim.simulate import execute_poses
 
 __all__ = ["CANDIDATES", "InnerScale", "select_settings", "selected_config"]
@@ -147,7 +148,7 @@ def select_settings(
         )
         raise InputError(msg)
     out = Path(output)
-    work = out / "checkpoints" / "selection"
+    work = RunLayout(out).selection
     meshes = experiment_meshes(config)
     models = {
         name: training_model(

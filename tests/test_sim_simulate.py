@@ -14,9 +14,9 @@ from rrd_reading import cells, read_rrd
 from edgeparts import io
 from edgeparts.errors import InputError
 from edgeparts.pipelines.cli import main
-from edgeparts.pipelines.commands.experiment import record_paper_sim
 from edgeparts.sim import objects
 from edgeparts.sim.experiment import PAPER, ExperimentConfig, dynamic_check, run_paper_sim
+from edgeparts.sim.finished_run import record_paper_sim
 from edgeparts.sim.grasping import GraspStatus
 from edgeparts.sim.simulate import (
     SimSettings,

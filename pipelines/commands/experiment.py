@@ -428,55 +428,6 @@ def run_real_robot_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
-    """Write a rerun recording of a finished paper-sim run in ``output`` to ``rrd``.
-
-    Training models (``world/objects``) and, per fold (``fold`` timeline), the held-out
-    object, the best part of its dictionary, that part moved onto the object by each mode of
-    its alignment (from ``experiment.json``, when the run recorded them) and the executed
-    K = 1 transferred grasps, green where they succeeded (read back from
-    ``checkpoints/CONFIG/transfer-k1-NAME``), for the main configuration.
-    """
-    import json
-
-    import numpy as np
-
-    from edgeparts import io, viz
-    from edgeparts.models import ObjectLibrary
-    from edgeparts.sim.simulate import load_batches
-
-    names = list(config.objects)
-    models = [io.load_model(output / "models" / f"{name}.npz") for name in names]
-    k = 1 if 1 in config.ks else min(config.ks)
-    key = {"command": "experiment paper-sim", "config": config.as_dict()}
-    stored = json.loads((output / "experiment.json").read_text(encoding="utf-8"))
-    main = config.main.name
-    folds = {f["held_out"]: f for f in stored.get("folds", {}).get(main, [])}
-    blueprint = viz.default_blueprint(logs=None)
-    with viz.open_recording(rrd, key=key, name="paper-sim", blueprint=blueprint) as stream:
-        viz.log_library(stream, ObjectLibrary(models))
-        x = 0.0
-        for i, (name, model) in enumerate(zip(names, models, strict=True)):
-            dictionary = io.load_dictionary(output / "dictionaries" / main / f"{name}.npz")
-            batch = load_batches(
-                output / "checkpoints" / main / f"transfer-k{k}-{name}", config.sim.threshold
-            )
-            offset = np.array([x, 0.0, -0.5])  # below the training models
-            modes = folds.get(name, {}).get(f"k{k}", {}).get("alignments")
-            viz.log_experiment_fold(
-                stream,
-                i,
-                model,
-                dictionary[0],
-                batch.requested,
-                batch.success,
-                offset=offset,
-                alignments=None if not modes else modes[0],
-            )
-            x += 2.0 * model.diameter + 0.15
-    return rrd
-
-
 SELECT_DOC = """Choose the ranking and transfer settings of paper-sim by nested leave-one-out.
 
 For every fold (held-out object), each candidate configuration is scored on the three
@@ -530,16 +481,21 @@ def run_pool_command(args: argparse.Namespace) -> int:
 
 def _say_restart(output: Path) -> None:
     """The one line on stderr that --restart prints before the run discards anything."""
+    from edgeparts.sim.run_layout import RunLayout
+
     Console(argparse.Namespace()).warn(
-        f"--restart: discarding the results in every checkpoint under {output}/checkpoints/ "
-        "that this run uses, and starting over"
+        f"--restart: discarding the results in every checkpoint under "
+        f"{RunLayout(output).checkpoints}/ that this run uses, and starting over"
     )
 
 
 def _sim_folder(args: argparse.Namespace) -> None:
     """paper-sim and select share an output folder; rerunning into one that holds their
     checkpoints resumes them, anything else already in it needs --force."""
-    check_output_folder(args.output, force=args.force, resume="checkpoints")
+    from edgeparts.sim.run_layout import RunLayout
+
+    checkpoints = RunLayout(args.output).checkpoints.name
+    check_output_folder(args.output, force=args.force, resume=checkpoints)
 
 
 def check_select(args: argparse.Namespace) -> tuple[Any, Any, list[str]]:
@@ -662,6 +618,7 @@ def run(args: argparse.Namespace) -> int:
     if args.experiment == "pool":
         return run_pool_command(args)
     from edgeparts.sim.experiment import dynamic_check, run_paper_sim
+    from edgeparts.sim.run_layout import RunLayout
 
     config = check_paper_sim(args)
     console = Console(args)
@@ -679,7 +636,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         console.warn(
-            f"finished work is kept in {args.output}/checkpoints; "
+            f"finished work is kept in {RunLayout(args.output).checkpoints}; "
             f"{'rerun without --restart' if args.restart else 'rerun'} to resume"
         )
         raise
@@ -689,6 +646,8 @@ def run(args: argparse.Namespace) -> int:
         dynamic = dynamic_check(config, args.output, n=args.dynamic, workers=args.workers)
         console.result((args.output / "table_dynamic.md").read_text(encoding="utf-8"))
     if args.rrd is not None:
+        from edgeparts.sim.finished_run import record_paper_sim
+
         record_paper_sim(config, args.output, args.rrd)
         console.result(f"wrote {args.rrd} (rerun recording)")
     console.status(
