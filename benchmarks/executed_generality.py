@@ -39,12 +39,12 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
-from edgeparts import geometry, io
+from edgeparts import geometry
 from edgeparts.errors import EdgepartsError
 from edgeparts.io.files import write_text_atomic
-from edgeparts.models import ObjectLibrary, PartDictionary
-from edgeparts.parts import rank_parts, transfer
-from edgeparts.sim.experiment import load_run
+from edgeparts.models import PartDictionary
+from edgeparts.parts import transfer
+from edgeparts.sim.finished_run import fold_candidates
 from edgeparts.sim.objects import OBJECTS
 from edgeparts.sim.simulate import execute_poses
 
@@ -97,39 +97,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--grasps must be >= 1, got {args.grasps}")
     if args.oracle is not None and not args.oracle.is_file():
         parser.error(f"--oracle {args.oracle} is not a file")
-    try:
-        config, stored = load_run(args.run)
+    started = time.perf_counter()
+    try:  # the fold in the configuration (its own settings) it ran with, ranking read back
+        fold = fold_candidates(args.run, args.held_out, args.config)
     except EdgepartsError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    configs = {tc.name: tc for tc in config.configs}
-    tc = configs.get(args.config or config.main.name)
-    if tc is None:
-        parser.error(f"--config {args.config} is not one of the run's {sorted(configs)}")
-    name = args.held_out
-    if name not in config.objects:
-        parser.error(f"--held-out {name} is not one of the run's objects {config.objects}")
-    tc = tc.for_fold(name)
-    training = [o for o in config.objects if o != name]
-    models = {o: io.load_model(args.run / "models" / f"{o}.npz") for o in training}
-    library = ObjectLibrary([models[o] for o in training])
-    started = time.perf_counter()
-    _, report = rank_parts(
-        library,
-        n_parts=config.n_parts,
-        keep=1,
-        settings=tc.settings,
-        seed=stored["seeds"][name]["parts"],
-        n_samples=config.bc_samples,
-        checkpoint=args.run / "checkpoints" / tc.name / f"parts-without-{name}",
-        progress=None,
-    )
-    if report.resumed < config.n_parts:
-        print(f"ranked {config.n_parts - report.resumed} candidates missing from the checkpoint")
+    config, stored, name = fold.config, fold.stored, fold.held_out
+    tc, models, training = fold.transfer, fold.models, list(fold.training)
+    if fold.computed:
+        print(f"ranked {fold.computed} candidates missing from the checkpoint")
     meshes = {o: OBJECTS[o](segments=config.segments) for o in training}
     planner = {o: stored["table2"][o]["rate"] for o in training}
     rows: list[dict[str, Any]] = []
-    for rank, rp in enumerate(report.ranked, start=1):
+    for rank, rp in enumerate(fold.candidates, start=1):
         cells = []
         for target in training:
             if target == rp.part.source:
@@ -177,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         write_text_atomic(args.csv, text.getvalue())
     print()
     print(
-        f"held out {name} ({tc.name}): {len(report.ranked)} candidates, {args.grasps} grasps "
+        f"held out {name} ({tc.name}): {len(fold.candidates)} candidates, {args.grasps} grasps "
         f"per candidate and target, {time.perf_counter() - started:.0f} s"
     )
     print("| training target | planner | parts | Spearman(f, rate) | median rate | best rate |")
@@ -195,7 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.oracle is not None:
         with args.oracle.open(newline="") as fh:
             held = {int(r["index"]): float(r["rate"]) for r in csv.DictReader(fh)}
-        common = [rp for rp in report.ranked if rp.index in held]
+        common = [rp for rp in fold.candidates if rp.index in held]
         m = np.array([rp.generality for rp in common])
         ev = np.array([e[rp.index] for rp in common])
         hr = np.array([held[rp.index] for rp in common])

@@ -36,12 +36,12 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
-from edgeparts import geometry, io
+from edgeparts import geometry
 from edgeparts.errors import EdgepartsError
 from edgeparts.io.files import write_text_atomic
-from edgeparts.models import ObjectLibrary, PartDictionary
-from edgeparts.parts import rank_parts, transfer
-from edgeparts.sim.experiment import load_run
+from edgeparts.models import PartDictionary
+from edgeparts.parts import transfer
+from edgeparts.sim.finished_run import fold_candidates
 from edgeparts.sim.objects import OBJECTS
 from edgeparts.sim.simulate import execute_poses
 
@@ -63,37 +63,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.grasps < 1:
         parser.error(f"--grasps must be >= 1, got {args.grasps}")
-    try:
-        config, stored = load_run(args.run)
+    started = time.perf_counter()
+    try:  # the fold in the configuration (its own settings) it ran with, ranking read back
+        fold = fold_candidates(args.run, args.held_out, args.config)
     except EdgepartsError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    configs = {tc.name: tc for tc in config.configs}
-    tc = configs.get(args.config or config.main.name)
-    if tc is None:
-        parser.error(f"--config {args.config} is not one of the run's {sorted(configs)}")
-    name = args.held_out
-    if name not in config.objects:
-        parser.error(f"--held-out {name} is not one of the run's objects {config.objects}")
-    tc = tc.for_fold(name)  # a per-fold configuration (the default) ranks each fold its own way
-    models = {o: io.load_model(args.run / "models" / f"{o}.npz") for o in config.objects}
-    library = ObjectLibrary([models[o] for o in config.objects if o != name])
-    started = time.perf_counter()
-    _, report = rank_parts(
-        library,
-        n_parts=config.n_parts,
-        keep=1,
-        settings=tc.settings,
-        seed=stored["seeds"][name]["parts"],
-        n_samples=config.bc_samples,
-        checkpoint=args.run / "checkpoints" / tc.name / f"parts-without-{name}",
-        progress=None,
-    )
-    if report.resumed < config.n_parts:
-        print(f"ranked {config.n_parts - report.resumed} candidates missing from the checkpoint")
+    config, stored, name = fold.config, fold.stored, fold.held_out
+    tc, models = fold.transfer, fold.models
+    if fold.computed:
+        print(f"ranked {fold.computed} candidates missing from the checkpoint")
     mesh = OBJECTS[name](segments=config.segments)
     rows: list[dict[str, Any]] = []
-    for rank, rp in enumerate(report.ranked, start=1):
+    for rank, rp in enumerate(fold.candidates, start=1):
         got = transfer(
             PartDictionary([rp], c=tc.settings.c),
             models[name].visual,

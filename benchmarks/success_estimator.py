@@ -35,14 +35,13 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
-from edgeparts import io
 from edgeparts.density import PoseDensity
 from edgeparts.errors import EdgepartsError
 from edgeparts.io.files import write_text_atomic
-from edgeparts.models import ObjectLibrary, ObjectModel, PartDictionary
-from edgeparts.parts import rank_parts, transfer
+from edgeparts.models import ObjectModel, PartDictionary
+from edgeparts.parts import transfer
 from edgeparts.pose import align
-from edgeparts.sim.experiment import load_run
+from edgeparts.sim.finished_run import fold_candidates
 from edgeparts.sim.objects import OBJECTS
 
 BANDWIDTHS = ((0.002, 0.05), (0.005, 0.15), (0.005, 0.3), (0.01, 0.5))
@@ -95,30 +94,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--grasps", type=int, default=100, help="as executed (100)")
     parser.add_argument("--csv", type=Path, help="also write the scores to this CSV file")
     args = parser.parse_args(argv)
-    try:
-        config, stored = load_run(args.run)
+    try:  # the fold in the configuration (its own settings) it ran with, ranking read back
+        fold = fold_candidates(args.run, args.held_out, args.config)
     except EdgepartsError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    configs = {tc.name: tc for tc in config.configs}
-    tc = configs.get(args.config or config.main.name)
-    if tc is None:
-        parser.error(f"--config {args.config} is not one of the run's {sorted(configs)}")
-    name = args.held_out
-    tc = tc.for_fold(name)
-    training = [o for o in config.objects if o != name]
-    models = {o: io.load_model(args.run / "models" / f"{o}.npz") for o in training}
-    _, report = rank_parts(
-        ObjectLibrary([models[o] for o in training]),
-        n_parts=config.n_parts,
-        keep=1,
-        settings=tc.settings,
-        seed=stored["seeds"][name]["parts"],
-        n_samples=config.bc_samples,
-        checkpoint=args.run / "checkpoints" / tc.name / f"parts-without-{name}",
-        progress=None,
-    )
-    by_index = {rp.index: rp for rp in report.ranked}
+    config, name = fold.config, fold.held_out
+    tc, models, training = fold.transfer, fold.models, list(fold.training)
+    by_index = {rp.index: rp for rp in fold.candidates}
     with args.rows.open(newline="") as fh:
         executed = list(csv.DictReader(fh))
     estimators = {o: [SuccessEstimate(models[o], h) for h in BANDWIDTHS] for o in training}

@@ -47,13 +47,14 @@ from typing import Any
 
 import numpy as np
 
-from edgeparts import geometry, io
+from edgeparts import geometry
 from edgeparts.errors import EdgepartsError
 from edgeparts.io.files import write_text_atomic
 from edgeparts.models import Part, PartDictionary, RankedPart
 from edgeparts.parts import cut_part, transfer
 from edgeparts.pose import align, powered_pose_samples
 from edgeparts.sim.experiment import experiment_meshes, load_run
+from edgeparts.sim.finished_run import fold_candidates
 from edgeparts.sim.objects import BOWLS, bowl_placement
 from edgeparts.sim.simulate import execute_poses, load_batches
 from edgeparts.sim.stats import binomial_interval
@@ -203,28 +204,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.grasps < 1 or args.fragility < 0:
         parser.error("--grasps must be >= 1 and --fragility >= 0")
-    try:
+    try:  # each fold in the configuration (its own settings) it ran with
         config, _ = load_run(args.run)
+        folds = args.held_out or list(config.objects)
+        bad = [f for f in folds if f not in BOWLS]
+        if bad:
+            parser.error(f"--held-out {bad}: not objects with a known bowl")
+        runs = {held: fold_candidates(args.run, held, args.config, rank=False) for held in folds}
     except EdgepartsError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    configs = {tc.name: tc for tc in config.configs}
-    tc = configs.get(args.config or config.main.name)
-    if tc is None:
-        parser.error(f"--config {args.config} is not one of the run's {sorted(configs)}")
-    folds = args.held_out or list(config.objects)
-    bad = [f for f in folds if f not in config.objects or f not in BOWLS]
-    if bad:
-        parser.error(f"--held-out {bad}: not objects of the run with a known bowl")
     meshes = experiment_meshes(config)
-    models = {o: io.load_model(args.run / "models" / f"{o}.npz") for o in config.objects}
+    models = runs[folds[0]].models
+    layout = runs[folds[0]].layout
     root = np.random.SeedSequence(args.seed)
     rows: list[dict[str, Any]] = []
     started = time.perf_counter()
     if args.fragility:
         for i, name in enumerate(config.objects):
             rng = np.random.default_rng(root.spawn(1000 + i)[-1])
-            batch = load_batches(args.run / "checkpoints" / f"grasps-{name}", config.sim.threshold)
+            batch = load_batches(layout.grasps_checkpoint(name), config.sim.threshold)
             good = batch.reached[batch.success]
             base = good[rng.choice(len(good), size=min(args.fragility, len(good)), replace=False)]
             tasks = [_perturbed(base, lat, al, ang, rng) for _, lat, al, ang in PERTURBATIONS]
@@ -239,13 +238,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ok = int(done.success[j * len(base) : (j + 1) * len(base)].sum())
                 rows.append(_row("fragility", name, name, label, 0.0, "-", ok, len(base), math.nan))
                 print(f"{name:>10} {label:>15}: {ok:4d} / {len(base)} kept", flush=True)
-    whole = tc
     for f, held in enumerate(folds):
-        tc = whole.for_fold(held)  # a per-fold configuration (the default) has its own settings
+        tc = runs[held].transfer  # a per-fold configuration (the default) has its own settings
         target = models[held]
         jobs: list[tuple[str, str, float, dict[str, np.ndarray], float]] = []
-        dictionary = io.load_dictionary(args.run / "dictionaries" / tc.name / f"{held}.npz")
-        chosen = dictionary.parts[0]
+        chosen = runs[held].dictionary().parts[0]
         parts: list[tuple[str, RankedPart]] = [("chosen", chosen)]
         for source in config.objects:
             if source == held:

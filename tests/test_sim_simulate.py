@@ -1,4 +1,6 @@
-"""Tests of edgeparts.sim.simulate and edgeparts.sim.experiment, and their commands."""
+"""Tests of edgeparts.sim.simulate, edgeparts.sim.experiment (its folder's layout,
+edgeparts.sim.run_layout, and a finished run read back, edgeparts.sim.finished_run) and
+their commands."""
 
 from __future__ import annotations
 
@@ -12,12 +14,13 @@ from rrd_reading import _no_home_files as _no_home_files
 from rrd_reading import cells, read_rrd
 
 from edgeparts import io
-from edgeparts.errors import InputError
+from edgeparts.errors import EdgepartsError, InputError
 from edgeparts.pipelines.cli import main
 from edgeparts.sim import objects
 from edgeparts.sim.experiment import PAPER, ExperimentConfig, dynamic_check, run_paper_sim
-from edgeparts.sim.finished_run import record_paper_sim
+from edgeparts.sim.finished_run import fold_candidates, record_paper_sim
 from edgeparts.sim.grasping import GraspStatus
+from edgeparts.sim.run_layout import RunLayout
 from edgeparts.sim.simulate import (
     SimSettings,
     build_model,
@@ -339,10 +342,9 @@ def _benchmark(name):
     return module
 
 
-def test_the_diagnostic_benchmarks_use_each_folds_own_configuration(tmp_path, capsys):
-    """part_oracle and transfer_decomposition on a run whose main configuration differs
-    per fold: each fold's candidates are read back from the fold's own checkpoint (a
-    ranking with other settings would be refused by the checkpoint's key)."""
+@pytest.fixture(scope="module")
+def mixed_run(tmp_path_factory):
+    """A finished run whose main configuration differs per fold (the mug's is its own)."""
     from edgeparts.sim.experiment import CANDIDATES, TransferConfig
 
     fallback = CANDIDATES["paper"]
@@ -364,8 +366,92 @@ def test_the_diagnostic_benchmarks_use_each_folds_own_configuration(tmp_path, ca
         n_points=300,
         segments=12,
     )
-    out = tmp_path / "run"
+    out = tmp_path_factory.mktemp("mixed") / "run"
     run_paper_sim(config, out, workers=1, log=None)
+    return config, out
+
+
+def test_the_run_layout_names_what_the_experiment_writes(mixed_run):
+    config, out = mixed_run
+    layout = RunLayout(str(out))
+    assert layout.root == out
+    assert layout.experiment_json == out / "experiment.json"
+    assert layout.experiment_json.is_file()
+    for name in config.objects:
+        assert layout.model(name) == out / "models" / f"{name}.npz"
+        assert layout.model(name).is_file()
+        assert layout.dictionary("mixed", name).is_file()
+        assert layout.grasps_checkpoint(name).is_dir()
+        assert layout.parts_checkpoint("mixed", name).is_dir()
+        assert layout.transfer_checkpoint("mixed", 1, name).is_dir()
+        assert layout.own_checkpoint("mixed", name).is_dir()
+    assert layout.transfer_checkpoint("x", 3, "mug") == out / "checkpoints/x/transfer-k3-mug"
+    assert layout.selection == out / "checkpoints" / "selection"
+    written = {p.relative_to(out).parts[:2] for p in out.rglob("*") if p.is_dir()}
+    assert {p[0] for p in written} == {"models", "dictionaries", "checkpoints"}
+
+
+def test_fold_candidates_reads_each_folds_ranking_back_in_its_own_configuration(mixed_run):
+    from edgeparts.sim.experiment import CANDIDATES
+
+    config, out = mixed_run
+    stored = json.loads((out / "experiment.json").read_text())
+    for held_out, settings in (
+        ("mug", CANDIDATES["modes-level-sharp"].settings),
+        ("goblet", CANDIDATES["paper"].settings),
+    ):
+        fold = fold_candidates(out, held_out)
+        assert fold.held_out == held_out
+        assert fold.transfer.name == "mixed"
+        assert fold.transfer.settings == settings
+        assert fold.transfer.per_fold == ()
+        assert fold.training == tuple(o for o in config.objects if o != held_out)
+        assert set(fold.models) == set(config.objects)
+        assert fold.config.as_dict() == config.as_dict()
+        assert fold.computed == 0  # every candidate read back from the checkpoint
+        assert len(fold.candidates) == config.n_parts
+        assert all(rp.part.source in fold.training for rp in fold.candidates)
+        generalities = [rp.generality for rp in fold.candidates]
+        assert generalities == sorted(generalities, reverse=True)
+        # The run's own record of the fold: the same best part, and its dictionary file.
+        (entry,) = [f for f in stored["folds"]["mixed"] if f["held_out"] == held_out]
+        assert fold.candidates[0].generality == pytest.approx(entry["parts"][0]["generality"])
+        assert fold.candidates[0].part.source == entry["parts"][0]["source"]
+        best = fold.dictionary()[0]
+        assert best.generality == pytest.approx(fold.candidates[0].generality)
+        np.testing.assert_allclose(best.part.centre, fold.candidates[0].part.centre)
+    light = fold_candidates(out, "mug", "mixed", rank=False)
+    assert light.ranking is None
+    assert light.computed == 0
+    with pytest.raises(EdgepartsError, match="rank=False"):
+        light.candidates  # noqa: B018
+
+
+@pytest.mark.parametrize(
+    ("held_out", "config", "match"),
+    [
+        ("mug", "paper", r"one of the run's configurations in .* \(mixed\), got 'paper'"),
+        ("teapot", None, r"held_out to be one of the run's objects in .* got 'teapot'"),
+    ],
+)  # fmt: skip
+def test_fold_candidates_errors_name_the_input_and_what_the_run_holds(
+    mixed_run, held_out, config, match
+):
+    with pytest.raises(InputError, match=match) as info:
+        fold_candidates(mixed_run[1], held_out, config)
+    assert "\n" not in str(info.value)
+
+
+def test_fold_candidates_of_a_folder_without_a_run_is_an_input_error(tmp_path):
+    with pytest.raises(InputError, match=r"no experiment\.json"):
+        fold_candidates(tmp_path, "mug")
+
+
+def test_the_diagnostic_benchmarks_use_each_folds_own_configuration(mixed_run, tmp_path, capsys):
+    """part_oracle and transfer_decomposition on a run whose main configuration differs
+    per fold: each fold's candidates are read back from the fold's own checkpoint (a
+    ranking with other settings would be refused by the checkpoint's key)."""
+    _, out = mixed_run
     oracle = _benchmark("part_oracle")
     table = tmp_path / "oracle.csv"
     argv = [str(out), "--held-out", "mug", "--grasps", "4", "--csv", str(table)]
