@@ -46,11 +46,13 @@ __all__ = [
     "Parser",
     "StdoutClosedError",
     "add_common",
+    "add_parallel",
     "check_float",
     "check_input_file",
     "check_int",
     "check_output_file",
     "check_output_folder",
+    "check_parallel",
     "progress_output",
 ]
 
@@ -63,6 +65,11 @@ FORCE_HELP = (
 )
 QUIET_HELP = "no status lines and no progress on stderr (warnings and errors stay)"
 JSON_HELP = "print the results as one JSON object on stdout, and nothing else there"
+WORKERS_HELP = "local processes, >= 1"
+SCHEDULER_HELP = (
+    "Dask scheduler: HOST:PORT, tcp:// or tls://HOST:PORT, or a scheduler file PATH.json "
+    "(overrides --workers)"
+)
 
 #: The exit codes of ``edgeparts``, for the top-level --help.
 EXIT_STATUS = """\
@@ -127,6 +134,14 @@ def add_common(
         parser.add_argument("--json", action="store_true", help=JSON_HELP)
 
 
+def add_parallel(parser: argparse.ArgumentParser) -> None:
+    """Add ``--workers N`` (local processes, default 1) and ``--scheduler ADDRESS`` (a Dask
+    cluster), what every command that runs tasks in parallel takes (docs/parallel.md);
+    :func:`check_parallel` validates them."""
+    parser.add_argument("--workers", type=int, default=1, help=WORKERS_HELP)
+    parser.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+
+
 # ------------------------------------------------------------------------------ checks
 
 
@@ -175,6 +190,15 @@ def check_float(
         msg = f"Expected {flag} to be {valid}{f' ({unit})' if unit else ''}, got {value}."
         raise InputError(msg)
     return number
+
+
+def check_parallel(args: argparse.Namespace) -> None:
+    """Validate the options of :func:`add_parallel`: ``--workers`` >= 1 and the form of
+    ``--scheduler`` (a scheduler file must exist; nothing is contacted)."""
+    from edgeparts.parallel import check_scheduler
+
+    check_int("--workers", args.workers, low=1)
+    check_scheduler(args.scheduler)
 
 
 def check_input_file(path: Path, flag: str, what: str = "file") -> Path:

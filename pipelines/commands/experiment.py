@@ -22,22 +22,20 @@ from typing import Any
 
 from edgeparts import io
 from edgeparts.errors import InputError
-from edgeparts.parallel import check_scheduler
 from edgeparts.pipelines.commands.common import (
     Console,
     HelpFormatter,
     add_common,
+    add_parallel,
     check_float,
     check_input_file,
     check_int,
     check_output_file,
     check_output_folder,
+    check_parallel,
 )
 
 NAME = "experiment"
-SCHEDULER_HELP = (
-    "Dask scheduler: HOST:PORT, tcp:// or tls://HOST:PORT, or a scheduler file PATH.json"
-)
 DEFAULT_CONFIGS = ("default", "paper")
 RESTART_HELP = "discard the results in every checkpoint the run uses and start over"
 HELP = "reproduce the paper's experiments (paper-sim: Tables I-III; real-robot: Fig. 11-13)"
@@ -143,8 +141,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also replay N planner and N transferred grasps per object with dynamics, >= 0",
     )
     e.add_argument("--seed", type=int, default=0, help="random seed, >= 0")
-    e.add_argument("--workers", type=int, default=1, help="local processes, >= 1")
-    e.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+    add_parallel(e)
     e.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording (.rrd)")
     e.add_argument("--restart", action="store_true", help=RESTART_HELP)
     add_common(e)
@@ -170,8 +167,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--inner-grasps", type=int, default=300, help="grasps per inner transfer, >= 1"
     )
     sel.add_argument("--seed", type=int, default=0, help="random seed, >= 0")
-    sel.add_argument("--workers", type=int, default=1, help="local processes, >= 1")
-    sel.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+    add_parallel(sel)
     sel.add_argument("--restart", action="store_true", help=RESTART_HELP)
     add_common(sel)
     pool = sub.add_parser(
@@ -247,8 +243,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default: the models' own)",
     )
     r.add_argument("--seed", type=int, default=0, help="random seed, >= 0")
-    r.add_argument("--workers", type=int, default=1, help="local processes, >= 1")
-    r.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+    add_parallel(r)
     r.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording (.rrd)")
     add_common(r)
 
@@ -315,8 +310,7 @@ def check_real_robot(args: argparse.Namespace) -> dict[str, Path]:
         check_float("--grasp-bandwidth METRES", metres, low=0.0, unit="metres")
         check_float("--grasp-bandwidth RADIANS", radians, low=0.0, unit="radians")
     check_int("--seed", args.seed, low=0)
-    check_int("--workers", args.workers, low=1)
-    check_scheduler(args.scheduler)
+    check_parallel(args)
     paths = _real_robot_inputs(args)
     check_output_folder(args.output, force=args.force, outputs=REAL_ROBOT_FILES)
     if args.rrd is not None:
@@ -513,8 +507,7 @@ def check_select(args: argparse.Namespace) -> tuple[Any, Any, list[str]]:
     check_int("--inner-parts", args.inner_parts, low=1)
     check_int("--inner-grasps", args.inner_grasps, low=1)
     check_int("--seed", args.seed, low=0)
-    check_int("--workers", args.workers, low=1)
-    check_scheduler(args.scheduler)
+    check_parallel(args)
     config = ExperimentConfig(objects=tuple(args.objects), n_grasps=args.grasps, seed=args.seed)
     scale = InnerScale(n_parts=args.inner_parts, n_eval=args.inner_grasps)
     _sim_folder(args)
@@ -590,8 +583,7 @@ def check_paper_sim(args: argparse.Namespace) -> Any:
     check_float("--palm-mu", args.palm_mu, low=0.0)
     check_int("--dynamic", args.dynamic, low=0)
     check_int("--seed", args.seed, low=0)
-    check_int("--workers", args.workers, low=1)
-    check_scheduler(args.scheduler)
+    check_parallel(args)
     config = _paper_sim_config(args)
     _sim_folder(args)
     if args.rrd is not None:

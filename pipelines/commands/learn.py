@@ -25,15 +25,16 @@ from pathlib import Path
 
 from edgeparts import io, viz
 from edgeparts.errors import EdgepartsError, InputError
-from edgeparts.parallel import check_scheduler
 from edgeparts.parts import TransferSettings, rank_parts
 from edgeparts.pipelines.commands.common import (
     Console,
     add_common,
+    add_parallel,
     check_float,
     check_input_file,
     check_int,
     check_output_file,
+    check_parallel,
 )
 
 NAME = "learn"
@@ -50,13 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep", type=int, default=10, help="parts kept, k, in 1..P")
     parser.add_argument("--c", type=float, default=5.0, help="exponent of Eq. 7, > 0")
     parser.add_argument("--seed", type=int, default=0, help="random seed, >= 0")
-    parser.add_argument("--workers", type=int, default=1, help="local processes, >= 1")
-    parser.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="Dask scheduler: HOST:PORT, tcp:// or tls://HOST:PORT, or a scheduler file "
-        "PATH.json (overrides workers)",
-    )
+    add_parallel(parser)
     parser.add_argument(
         "--samples", type=int, default=4000, help="Bhattacharyya samples per f(p, o), >= 2"
     )
@@ -100,12 +95,11 @@ def check(args: argparse.Namespace) -> Path:
         raise InputError(msg)
     check_float("--c", args.c, low=0.0)
     check_int("--seed", args.seed, low=0)
-    check_int("--workers", args.workers, low=1)
+    check_parallel(args)
     check_int("--samples", args.samples, low=2)
     check_int("--min-points", args.min_points, low=1)
     if args.dedupe is not None:
         check_float("--dedupe", args.dedupe, low=0.0, high=1.0, inclusive=True, unit="fraction")
-    check_scheduler(args.scheduler)
     for path in args.models:
         check_input_file(path, "MODEL", "edgeparts model or library file")
     check_output_file(args.output, force=args.force, suffixes=(".npz",))

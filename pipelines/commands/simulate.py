@@ -27,14 +27,15 @@ import numpy as np
 
 from edgeparts import io
 from edgeparts.errors import InputError
-from edgeparts.parallel import check_scheduler
 from edgeparts.pipelines.commands.common import (
     Console,
     HelpFormatter,
     add_common,
+    add_parallel,
     check_float,
     check_int,
     check_output_file,
+    check_parallel,
 )
 
 NAME = "simulate"
@@ -64,12 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--mu", type=float, default=0.3, help="friction coefficient, > 0")
     g.add_argument("--threshold", type=float, default=0.05, help="success: epsilon > this, >= 0")
     g.add_argument("--seed", type=int, default=0, help="random seed, >= 0")
-    g.add_argument("--workers", type=int, default=1, help="local processes, >= 1")
-    g.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="Dask scheduler: HOST:PORT, tcp:// or tls://HOST:PORT, or a scheduler file PATH.json",
-    )
+    add_parallel(g)
     g.add_argument(
         "--checkpoint",
         type=Path,
@@ -142,11 +138,10 @@ def check(args: argparse.Namespace) -> Path:
     check_float("--threshold", args.threshold, low=0.0, inclusive=True)
     SimSettings(mu=args.mu, threshold=args.threshold)
     check_int("--seed", args.seed, low=0)
-    check_int("--workers", args.workers, low=1)
+    check_parallel(args)
     metres, radians = args.grasp_bandwidth
     check_float("--grasp-bandwidth METRES", metres, low=0.0, unit="metres")
     check_float("--grasp-bandwidth RADIANS", radians, low=0.0, unit="radians")
-    check_scheduler(args.scheduler)
     _check_object(args.object)
     check_output_file(args.output, force=args.force, suffixes=(".npz",))
     checkpoint: Path = args.checkpoint or args.output.with_name(args.output.name + ".grasps")
