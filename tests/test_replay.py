@@ -9,7 +9,7 @@ import pytest
 from rrd_reading import _no_home_files as _no_home_files
 from rrd_reading import cells, read_rrd
 
-from edgeparts import io, testbed
+from edgeparts import io, testbed, viz
 from edgeparts.errors import InputError
 from edgeparts.parts import rank_parts
 from edgeparts.pipelines.cli import main
@@ -84,6 +84,37 @@ def test_replay_bad_inputs(tmp_path, files):
         run_replay([tmp_path / "nope.npz", "-o", tmp_path / "x.rrd"])
     with pytest.raises(InputError, match=r"end in \.rrd"):
         run_replay([files["models"][0], "-o", tmp_path / "x.bin"])
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_replay_files_is_the_library_call_behind_the_command(tmp_path, files, capsys):
+    by_command, by_library = tmp_path / "command.rrd", tmp_path / "library.rrd"
+    assert run_replay([*files["models"], "-o", by_command]) == 0
+    counts = viz.replay_files(files["models"], by_library)
+    assert counts == {"models": 3, "dictionaries": 0, "grasps": 0, "densities": 0}
+    assert sorted(map(repr, read_rrd(by_library))) == sorted(map(repr, read_rrd(by_command)))
+    obj = files["models"][2]
+    counts = viz.replay_files(
+        [str(files["dictionary"])], tmp_path / "d.rrd", object_path=str(obj), samples=100
+    )
+    assert counts == {"models": 0, "dictionaries": 1, "grasps": 0, "densities": 0}
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({}, r"parts\.npz is a part dictionary; give object_path"),
+        (
+            {"object_path": "dictionary"},
+            r"Expected object_path .*parts\.npz to be one object model",
+        ),
+    ],
+)
+def test_replay_files_errors_name_the_input(tmp_path, files, kwargs, match):
+    kwargs = {k: files[v] for k, v in kwargs.items()}
+    with pytest.raises(InputError, match=match) as info:
+        viz.replay_files([files["dictionary"]], tmp_path / "x.rrd", **kwargs)
+    assert "\n" not in str(info.value)
     assert not (tmp_path / "x.rrd").exists()
 
 

@@ -16,6 +16,8 @@ Rerun (``.rrd`` files, opened with the ``rerun`` viewer):
 - :func:`log_ranking` / :func:`replay_ranking` a learned dictionary over its library
   (``part`` timeline), :func:`log_library`, :func:`log_transfer` (Eq. 12 grasps by part),
   :func:`log_experiment_fold` (executed grasps by success, ``fold`` timeline).
+- :func:`replay_files` saved files (models, libraries, dictionaries, grasps, densities) into
+  one recording, each kind with the replays above (``edgeparts replay``).
 
 Figures (matplotlib, Agg, PNG or SVG by suffix, written atomically; each returns its
 ``Figure``): :func:`plot_generality_vs_size` (Fig. 11), :func:`plot_table3` (Table III
@@ -28,8 +30,8 @@ imported only when a function needs them.
 
 from __future__ import annotations
 
-# The modules: recording (rerun primitives) <- replay; figures (matplotlib); this package's
-# __init__ is the API.
+# The modules: recording (rerun primitives) <- replay <- file_replay; figures (matplotlib);
+# this package's __init__ is the API.
 from edgeparts.viz.figures import (
     plot_generality_vs_size,
     plot_part_panels,
@@ -38,6 +40,7 @@ from edgeparts.viz.figures import (
     table3_rows,
     wilson_interval,
 )
+from edgeparts.viz.file_replay import replay_files
 from edgeparts.viz.recording import (
     APPLICATION_ID,
     IMAGE_FORMATS,
@@ -96,6 +99,7 @@ __all__ = [
     "plot_part_panels",
     "plot_table3",
     "recording_id",
+    "replay_files",
     "replay_ranking",
     "save_figure",
     "table3_rows",

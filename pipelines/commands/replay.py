@@ -21,12 +21,9 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 from edgeparts import io, viz
-from edgeparts.density import OrientedPointDensity
 from edgeparts.errors import InputError
-from edgeparts.models import ObjectLibrary, ObjectModel
 from edgeparts.pipelines.commands.common import (
     Console,
     add_common,
@@ -73,107 +70,6 @@ def _viewer() -> str:
     return exe
 
 
-def _classify(paths: list[Path]) -> dict[str, list[tuple[Path, Any]]]:
-    kinds: dict[str, list[tuple[Path, Any]]] = {
-        "models": [],
-        "dictionaries": [],
-        "grasps": [],
-        "densities": [],
-    }
-    for path in paths:
-        if not path.is_file():
-            msg = f"{path}: no such file; give edgeparts model, dictionary or grasps files."
-            raise InputError(msg)
-        if path.suffix.lower() != ".npz":
-            msg = (
-                f"{path}: unknown file type {path.suffix or '(no suffix)'!r}; replay reads "
-                "edgeparts .npz files (models, libraries, dictionaries, grasps, densities)."
-            )
-            raise InputError(msg)
-        schema = io.read_header(path)["schema"]
-        if schema == io.MODEL_SCHEMA:
-            kinds["models"].append((path, io.load_model(path)))
-        elif schema == io.LIBRARY_SCHEMA:
-            kinds["models"].extend((path, m) for m in io.load_library(path))
-        elif schema == io.DICTIONARY_SCHEMA:
-            kinds["dictionaries"].append((path, io.load_dictionary(path)))
-        elif schema == io.GRASPS_SCHEMA:
-            header, arrays = io.read_npz(path, io.GRASPS_SCHEMA, io.GRASPS_VERSION)
-            kinds["grasps"].append((path, {**arrays, "part_weights": header["part_weights"]}))
-        elif schema == io.DENSITY_SCHEMA:
-            kinds["densities"].append((path, io.load_density(path)))
-        else:
-            msg = (
-                f"{path} holds {schema!r}; replay reads models, libraries, dictionaries, grasps "
-                "and densities."
-            )
-            raise InputError(msg)
-    return kinds
-
-
-def replay_files(
-    paths: list[Path], output: Path, *, object_path: Path | None, seed: int, samples: int
-) -> dict[str, int]:
-    """Write the recording of ``paths`` to ``output``; return what was logged, by kind."""
-    kinds = _classify(paths)
-    target: ObjectModel | None = None
-    if object_path is not None:
-        loaded = _classify([object_path])["models"]
-        if len(loaded) != 1:
-            msg = f"Expected --object {object_path} to be one object model file."
-            raise InputError(msg)
-        target = loaded[0][1]
-    if kinds["dictionaries"] and target is None:
-        names = ", ".join(str(p) for p, _ in kinds["dictionaries"])
-        msg = (
-            f"{names} is a part dictionary; give --object MODEL, the object to align its parts "
-            "onto."
-        )
-        raise InputError(msg)
-    models = [m for _, m in kinds["models"]]
-    library = ObjectLibrary(models)  # checks that names are unique
-    key = {
-        "command": "replay",
-        "files": [p.name for p in paths],
-        "object": None if object_path is None else object_path.name,
-        "seed": seed,
-        "samples": samples,
-    }
-    blueprint = viz.default_blueprint(logs=None)
-    with viz.open_recording(output, key=key, name="replay", blueprint=blueprint) as stream:
-        for k, (_, dictionary) in enumerate(kinds["dictionaries"]):
-            if target is None:  # refused above
-                break
-            if models and all(rp.part.source in library for rp in dictionary):
-                viz.log_ranking(stream, library, dictionary)
-            viz.log_part_alignments(
-                stream,
-                dictionary,
-                target,
-                seed=seed,
-                n_samples=samples,
-                path=f"world/alignment/dictionary_{k}",
-            )
-        if models and not kinds["dictionaries"]:
-            viz.log_library(stream, library)
-        for path, grasps in kinds["grasps"]:
-            viz.log_transfer(
-                stream,
-                None if target is None else target.visual,
-                grasps,
-                path=f"world/grasps/{viz.entity_name(path.stem)}",
-            )
-        for path, density in kinds["densities"]:
-            entity = f"world/densities/{viz.entity_name(path.stem)}"
-            if isinstance(density, OrientedPointDensity):
-                viz.log_oriented_points(
-                    stream, entity, density.positions_, density.directions_, density.weights_
-                )
-            else:
-                viz.log_grasps(stream, entity, density)
-    return {kind: len(items) for kind, items in kinds.items()}
-
-
 def check(args: argparse.Namespace) -> None:
     """Validate every argument and path before any work."""
     check_int("--seed", args.seed, low=0)
@@ -182,6 +78,22 @@ def check(args: argparse.Namespace) -> None:
         check_input_file(path, "FILE", "edgeparts file")
     if args.object is not None:
         check_input_file(args.object, "--object", "object model file")
+        if io.read_header(args.object)["schema"] not in (io.MODEL_SCHEMA, io.LIBRARY_SCHEMA):
+            msg = f"Expected --object {args.object} to be one object model file."
+            raise InputError(msg)
+    else:
+        dictionaries = [
+            str(path)
+            for path in args.files
+            if path.suffix.lower() == ".npz"
+            and io.read_header(path)["schema"] == io.DICTIONARY_SCHEMA
+        ]
+        if dictionaries:
+            msg = (
+                f"{', '.join(dictionaries)} is a part dictionary; give --object MODEL, the "
+                "object to align its parts onto."
+            )
+            raise InputError(msg)
     check_output_file(args.output, force=args.force, suffixes=(".rrd",))
     if args.spawn:
         _viewer()
@@ -192,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     check(args)
     console = Console(args)
     exe = _viewer() if args.spawn else None
-    counts = replay_files(
+    counts = viz.replay_files(
         list(args.files), args.output, object_path=args.object, seed=args.seed, samples=args.samples
     )
     summary = ", ".join(f"{n} {kind}" for kind, n in counts.items() if n)
