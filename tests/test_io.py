@@ -844,3 +844,56 @@ def test_write_bytes_atomic_writes_whole_files_or_nothing(tmp_path):
     with pytest.raises(InputError, match="Cannot write"):
         write_bytes_atomic(tmp_path / "missing" / "x.png", b"data")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["preview.png"]
+
+
+# ------------------------------------------------------------------------ load_visual
+
+
+def test_load_visual_reads_a_model_a_density_and_a_ply(tmp_path):
+    from edgeparts.models import ObjectModel
+
+    like = _oriented(symmetry="directed")
+    model = ObjectModel("cup", like, frame="cup_link")
+    density, frame = io.load_visual(io.save_model(tmp_path / "m.npz", model))
+    assert frame == "cup_link"
+    np.testing.assert_array_equal(density.positions_, like.positions_)
+    density, frame = io.load_visual(io.save_density(tmp_path / "d.npz", like))
+    assert frame == "object"
+    np.testing.assert_array_equal(density.directions_, like.directions_)
+    # A PLY of points with (unnormalised) normals, fitted with like's kernel: the same
+    # density as fitting the stored (float32) normals directly, whatever their length.
+    rng = np.random.default_rng(5)
+    p, d, w = rng.normal(scale=0.03, size=(30, 3)), _unit_rows(rng, 30, 3), rng.random(30) + 0.5
+    ply = io.export_ply(tmp_path / "o.ply", p, 2.5 * d, scalars={"weight": w})
+    density, frame = io.load_visual(ply, like=like)
+    assert frame == "object"
+    assert len(density) == 30
+    assert density.get_params() == like.get_params()
+    stored = io.read_ply(ply)
+    n = np.column_stack([stored[c] for c in ("nx", "ny", "nz")]).astype(np.float64)
+    reference = OrientedPointDensity(0.008, 0.25, symmetry="directed", cutoff=3.5).fit(
+        p, n / np.linalg.norm(n, axis=1, keepdims=True), stored["weight"].astype(np.float64)
+    )
+    qp, qd = rng.normal(scale=0.03, size=(50, 3)), _unit_rows(rng, 50, 3)
+    np.testing.assert_allclose(
+        density.score_samples(qp, qd), reference.score_samples(qp, qd), rtol=1e-12
+    )
+
+
+def test_load_visual_errors_name_the_file(tmp_path):
+    like = _oriented()
+    rng = np.random.default_rng(6)
+    p, d = rng.normal(size=(4, 3)), _unit_rows(rng, 4, 3)
+    points = io.export_ply(tmp_path / "points.ply", p)
+    zero = io.export_ply(tmp_path / "zero.ply", p, d * np.array([[1], [0], [1], [1]]))
+    poses = io.save_density(tmp_path / "poses.npz", _poses())
+    cases = [
+        (points, {"like": like}, FileFormatError, r"points\.ply: no nx ny nz vertex properties"),
+        (zero, {"like": like}, FileFormatError, r"zero\.ply: 1 points have a zero normal"),
+        (zero, {}, InputError, r"zero\.ply: a PLY of points needs like="),
+        (poses, {}, FileFormatError, r"poses\.npz holds 'edgeparts\.density' \(a pose density\)"),
+    ]
+    for path, kwargs, error, match in cases:
+        with pytest.raises(error, match=match) as info:
+            io.load_visual(path, **kwargs)
+        assert "\n" not in str(info.value)

@@ -15,6 +15,8 @@
   in ROS 1 and ROS 2 bags.
 - :mod:`edgeparts.io.grasps`: the grasps file of ``edgeparts transfer`` (:func:`save_grasps`,
   :func:`load_grasps`).
+- :mod:`edgeparts.io.visual`: an object's visual density from a model, density or PLY file
+  (:func:`load_visual`).
 
 Every writer is atomic: it writes a temporary file next to the target, flushes and fsyncs
 it, then renames it over the target with :func:`os.replace`. A failed write leaves no partial
@@ -75,6 +77,7 @@ from edgeparts.io.pose_export import (
     export_poses,
     relative_weights,
 )
+from edgeparts.io.visual import load_visual
 
 __all__ = [
     "DEFAULT_POSE_TOPIC",
@@ -110,6 +113,7 @@ __all__ = [
     "load_library",
     "load_model",
     "load_models",
+    "load_visual",
     "package_search_path",
     "read_header",
     "read_mesh",

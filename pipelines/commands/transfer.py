@@ -22,9 +22,6 @@ from typing import Any
 import numpy as np
 
 from edgeparts import io, viz
-from edgeparts.density import OrientedPointDensity
-from edgeparts.errors import FileFormatError
-from edgeparts.models import PartDictionary
 from edgeparts.parts import transfer
 from edgeparts.pipelines.commands.common import (
     Console,
@@ -53,45 +50,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser)
 
 
-def _visual(path: Path, dictionary: PartDictionary) -> tuple[OrientedPointDensity, str]:
-    """The object's visual density and its frame, from a model, density or PLY file."""
-    if path.suffix.lower() == ".ply":
-        columns = io.read_ply(path)
-        missing = [c for c in ("x", "y", "z", "nx", "ny", "nz") if c not in columns]
-        if missing:
-            msg = f"{path}: no {' '.join(missing)} vertex properties; need x y z nx ny nz."
-            raise FileFormatError(msg)
-        p = np.column_stack([columns[c] for c in "xyz"]).astype(np.float64)
-        d = np.column_stack([columns[c] for c in ("nx", "ny", "nz")]).astype(np.float64)
-        norms = np.linalg.norm(d, axis=1, keepdims=True)
-        if not np.all(norms > 0):
-            msg = f"{path}: {int(np.sum(norms == 0))} points have a zero normal."
-            raise FileFormatError(msg)
-        weights = columns["weight"].astype(np.float64) if "weight" in columns else None
-        params = dictionary.parts[0].part.visual.get_params()
-        density = OrientedPointDensity(
-            params["position_bandwidth"],
-            params["orientation_bandwidth"],
-            kernel=params["kernel"],
-            symmetry=params["symmetry"],
-            cutoff=params["cutoff"],
-        ).fit(p, d / norms, weights)
-        return density, "object"
-    schema = io.read_header(path)["schema"]
-    if schema == io.MODEL_SCHEMA:
-        model = io.load_model(path)
-        return model.visual, model.frame
-    if schema == io.DENSITY_SCHEMA:
-        loaded = io.load_density(path)
-        if isinstance(loaded, OrientedPointDensity):
-            return loaded, "object"
-    msg = (
-        f"{path} holds {schema!r}{' (a pose density)' if schema == io.DENSITY_SCHEMA else ''}; "
-        "give an object model, an oriented-point density or a PLY of points with normals."
-    )
-    raise FileFormatError(msg)
-
-
 def check(args: argparse.Namespace) -> None:
     """Validate every argument and path before any work."""
     check_int("--samples", args.samples, low=1)
@@ -108,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     check(args)
     console = Console(args)
     dictionary = io.load_dictionary(args.dictionary)
-    visual, frame = _visual(args.object, dictionary)
+    visual, frame = io.load_visual(args.object, like=dictionary.parts[0].part.visual)
     console.status(
         f"edgeparts transfer: seed {args.seed}, {dictionary.k} parts, {len(visual)} points"
     )
