@@ -897,3 +897,63 @@ def test_load_visual_errors_name_the_file(tmp_path):
         with pytest.raises(error, match=match) as info:
             io.load_visual(path, **kwargs)
         assert "\n" not in str(info.value)
+
+
+# ------------------------------------------------------------------------ export_density
+
+
+def test_export_format_names_every_suffix():
+    formats = {s: io.export_format(f"a/b{s}") for s in (".txt", ".XML", ".ply", ".csv", ".mcap")}
+    assert formats == {
+        ".txt": "nuklei-txt",
+        ".XML": "nuklei-xml",
+        ".ply": "ply",
+        ".csv": "csv",
+        ".mcap": "ros2-mcap",
+    }
+    assert io.export_format("grasps.yaml") is None
+    assert io.export_format("bag_folder") is None
+    assert set(io.EXPORT_FORMATS) == {f.value for f in io.DensityFormat} | {
+        f.value for f in io.PoseFormat
+    }
+
+
+def test_export_density_writes_what_each_format_writer_writes(tmp_path):
+    oriented, poses = _oriented(), _poses()
+    for name, density, reference in (
+        ("a.xml", poses, io.export_nuklei_xml),
+        ("b.txt", _oriented(weighted=False), io.export_nuklei_txt),
+        ("c.ply", oriented, io.export_density_ply),
+    ):
+        path = io.export_density(tmp_path / name, density)  # the format from the suffix
+        assert path.read_bytes() == reference(tmp_path / f"ref_{name}", density).read_bytes()
+    mm = io.export_density(tmp_path / "mm.xml", poses, "nuklei-xml", length_unit="mm")
+    reference = io.export_nuklei_xml(tmp_path / "r.xml", poses, length_unit="mm")
+    assert mm.read_bytes() == reference.read_bytes()
+    # A pose density's kernels as poses: its positions, ROS-order quaternions and weights
+    # normalised to sum 1, in the frame given.
+    csv = io.export_density(tmp_path / "k.csv", poses, frame_id="cup")
+    rows = csv.read_text().splitlines()
+    assert rows[0].startswith("x,y,z,qx,qy,qz,qw,frame_id,weight")
+    values = np.array([[float(v) for v in r.split(",")[:7]] for r in rows[1:]])
+    np.testing.assert_allclose(values[:, :3], poses.positions_, **TIGHT)
+    np.testing.assert_allclose(values[:, 3:7], poses.quaternions_[:, [1, 2, 3, 0]], **TIGHT)
+    weights = np.array([float(r.split(",")[8]) for r in rows[1:]])
+    np.testing.assert_allclose(weights, poses.weights_ / poses.weights_.sum(), rtol=1e-15)
+    assert {r.split(",")[7] for r in rows[1:]} == {"cup"}
+
+
+@pytest.mark.parametrize(
+    ("name", "density", "fmt", "match"),
+    [
+        ("p.ply", "poses", None, r"oriented points for PLY export, got a pose density"),
+        ("o.csv", "oriented", None, r"pose density for csv, got oriented points"),
+        ("o.x", "oriented", None, r"Cannot tell the format of .*o\.x from its suffix"),
+        ("o.x", "oriented", "obj", r"Unknown export format 'obj'; valid formats are nuklei-txt"),
+    ],
+)
+def test_export_density_errors(tmp_path, name, density, fmt, match):
+    density = _poses() if density == "poses" else _oriented()
+    with pytest.raises(InputError, match=match):
+        io.export_density(tmp_path / name, density, fmt)
+    assert list(tmp_path.iterdir()) == []

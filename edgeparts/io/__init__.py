@@ -13,6 +13,8 @@
   trimesh) and URDF files, with ``package://`` URIs resolved through a package path.
 - :mod:`edgeparts.io.pose_export`: poses (grasps) as CSV, JSON and ``geometry_msgs/PoseArray``
   in ROS 1 and ROS 2 bags.
+- :mod:`edgeparts.io.density_export`: a density in any of them, Nuklei's or PLY
+  (:func:`export_density`, :func:`export_format`).
 - :mod:`edgeparts.io.grasps`: the grasps file of ``edgeparts transfer`` (:func:`save_grasps`,
   :func:`load_grasps`).
 - :mod:`edgeparts.io.visual`: an object's visual density from a model, density or PLY file
@@ -26,6 +28,12 @@ message that names the file and what is wrong.
 """
 
 from edgeparts.io.densities import DENSITY_SCHEMA, DENSITY_VERSION, load_density, save_density
+from edgeparts.io.density_export import (
+    EXPORT_FORMATS,
+    DensityFormat,
+    export_density,
+    export_format,
+)
 from edgeparts.io.files import check_npz_array, read_header, read_npz, write_npz_atomic
 from edgeparts.io.grasps import GRASPS_SCHEMA, GRASPS_VERSION, load_grasps, save_grasps
 from edgeparts.io.meshes import (
@@ -85,6 +93,7 @@ __all__ = [
     "DENSITY_VERSION",
     "DICTIONARY_SCHEMA",
     "DICTIONARY_VERSION",
+    "EXPORT_FORMATS",
     "GRASPS_SCHEMA",
     "GRASPS_VERSION",
     "LIBRARY_SCHEMA",
@@ -94,13 +103,16 @@ __all__ = [
     "MODEL_VERSION",
     "POSES_SCHEMA",
     "POSES_VERSION",
+    "DensityFormat",
     "LengthUnit",
     "PlyList",
     "PoseFormat",
     "PoseList",
     "TriangleMesh",
     "check_npz_array",
+    "export_density",
     "export_density_ply",
+    "export_format",
     "export_nuklei_txt",
     "export_nuklei_xml",
     "export_ply",

@@ -24,17 +24,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from edgeparts import io
-from edgeparts.density import OrientedPointDensity, PoseDensity
+from edgeparts.density import PoseDensity
 from edgeparts.errors import FileFormatError, InputError
-from edgeparts.io.pose_export import (
-    DEFAULT_POSE_TOPIC,
-    PoseFormat,
-    PoseList,
-    export_poses,
-)
 from edgeparts.pipelines.commands.common import (
     Console,
     add_common,
@@ -45,12 +37,9 @@ from edgeparts.pipelines.commands.common import (
 
 NAME = "export"
 HELP = "export grasps as CSV/JSON/PoseArray bags, or a density to Nuklei TXT/XML or PLY"
-DENSITY_FORMATS = ("nuklei-txt", "nuklei-xml", "ply")
-POSE_FORMATS = tuple(f.value for f in PoseFormat)
-FORMATS = DENSITY_FORMATS + POSE_FORMATS
-_SUFFIXES = {".txt": "nuklei-txt", ".xml": "nuklei-xml", ".ply": "ply"} | {
-    f.suffix: f.value for f in PoseFormat
-}
+DENSITY_FORMATS = tuple(f.value for f in io.DensityFormat)
+POSE_FORMATS = tuple(f.value for f in io.PoseFormat)
+FORMATS = io.EXPORT_FORMATS
 DEFAULT_FRAME = "object"  # ObjectModel.frame's default: the object frame (docs/frames.md)
 
 
@@ -80,7 +69,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"poses: frame id to write (default: the file's frame, else {DEFAULT_FRAME!r})",
     )
     parser.add_argument(
-        "--topic", default=DEFAULT_POSE_TOPIC, help=f"bags: topic (default {DEFAULT_POSE_TOPIC})"
+        "--topic",
+        default=io.DEFAULT_POSE_TOPIC,
+        help=f"bags: topic (default {io.DEFAULT_POSE_TOPIC})",
     )
     parser.add_argument(
         "--stamp", type=int, default=0, metavar="NS", help="bags: header stamp, ns, >= 0"
@@ -91,11 +82,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _format(args: argparse.Namespace) -> str:
     if args.format is not None:
         return str(args.format)
-    fmt = _SUFFIXES.get(args.output.suffix.lower())
+    fmt = io.export_format(args.output)
     if fmt is None:
+        suffixes = [".txt", ".xml", ".ply", *(f.suffix for f in io.PoseFormat)]
         msg = (
             f"Cannot tell the format of {args.output} from its suffix "
-            f"{args.output.suffix or '(none)'!r}; use one of {', '.join(_SUFFIXES)} or give "
+            f"{args.output.suffix or '(none)'!r}; use one of {', '.join(suffixes)} or give "
             f"--format ({', '.join(FORMATS)})."
         )
         raise InputError(msg)
@@ -121,7 +113,7 @@ def _export_grasps(args: argparse.Namespace, fmt: str, header: dict[str, Any]) -
         raise InputError(msg)
     poses = io.load_grasps(args.input, _frame(args, header.get("frame")))
     metadata = {"source": str(args.input), "schema": io.GRASPS_SCHEMA, "seed": header.get("seed")}
-    export_poses(
+    io.export_poses(
         args.output, poses, fmt=fmt, topic=args.topic, stamp_ns=args.stamp, metadata=metadata
     )
     console = Console(args)
@@ -134,44 +126,23 @@ def _export_grasps(args: argparse.Namespace, fmt: str, header: dict[str, Any]) -
 
 def _export_density(args: argparse.Namespace, fmt: str, header: dict[str, Any]) -> int:
     density = io.load_density(args.input)
-    if fmt == "nuklei-txt":
-        io.export_nuklei_txt(
-            args.output,
-            density,
-            length_unit=args.length_unit,
-            allow_weight_loss=args.allow_weight_loss,
-        )
-    elif fmt == "nuklei-xml":
-        io.export_nuklei_xml(args.output, density, length_unit=args.length_unit)
-    elif fmt == "ply":
-        if not isinstance(density, OrientedPointDensity):
-            msg = f"{args.input} holds poses; PLY export takes oriented points (use nuklei-xml)."
-            raise InputError(msg)
-        io.export_density_ply(args.output, density)
-    elif isinstance(density, PoseDensity):
-        metadata = header.get("metadata")
-        stored = metadata.get("frame") if isinstance(metadata, dict) else None
-        weights = np.asarray(density.weights_, dtype=np.float64)
-        poses = PoseList(
-            density.positions_,
-            density.quaternions_,
-            _frame(args, stored),
-            weights=weights / weights.sum(),
-        )
-        export_poses(
-            args.output,
-            poses,
-            fmt=fmt,
-            topic=args.topic,
-            stamp_ns=args.stamp,
-            metadata={"source": str(args.input), "schema": io.DENSITY_SCHEMA},
-        )
-    else:
+    if fmt == "ply" and isinstance(density, PoseDensity):
+        msg = f"{args.input} holds poses; PLY export takes oriented points (use nuklei-xml)."
+        raise InputError(msg)
+    if fmt in POSE_FORMATS and not isinstance(density, PoseDensity):
         msg = (
             f"{args.input} holds oriented points, not poses; export them as "
             f"{', '.join(DENSITY_FORMATS)}, not {fmt}."
         )
         raise InputError(msg)
+    metadata = header.get("metadata")
+    stored = metadata.get("frame") if isinstance(metadata, dict) else None
+    frame = _frame(args, stored) if fmt in POSE_FORMATS else DEFAULT_FRAME
+    io.export_density(
+        args.output, density, fmt, length_unit=args.length_unit,
+        allow_weight_loss=args.allow_weight_loss, frame_id=frame, topic=args.topic,
+        stamp_ns=args.stamp, metadata={"source": str(args.input), "schema": io.DENSITY_SCHEMA},
+    )  # fmt: skip
     console = Console(args)
     console.result(f"wrote {args.output} ({density.n_kernels_} kernels, {fmt})")
     console.summary({"output": args.output, "format": fmt, "n_kernels": density.n_kernels_})
