@@ -47,9 +47,9 @@ from edgeparts.io.files import write_text_atomic
 
 # fmt: off
 __all__ = [
-    "BOWLS", "OBJECTS", "Bowl", "Mesh", "add_to_world", "bowl_placement", "goblet", "knife",
-    "load_mesh", "make_object", "mug", "pan", "pybullet_mug", "read_obj", "teapot", "wine_glass",
-    "write_obj",
+    "BOWLS", "OBJECTS", "Bowl", "Mesh", "add_to_world", "bowl_placement", "check_object_spec",
+    "goblet", "knife", "load_mesh", "make_object", "mug", "object_from_spec", "pan",
+    "pybullet_mug", "read_obj", "teapot", "wine_glass", "write_obj",
 ]
 # fmt: on
 
@@ -676,6 +676,46 @@ def pybullet_mug() -> Mesh:
     import pybullet_data
 
     return read_obj(Path(pybullet_data.getDataPath()) / "objects" / "mug.obj", name="pybullet_mug")
+
+
+def check_object_spec(spec: str) -> None:
+    """Check what :func:`object_from_spec` takes without loading anything: a name of
+    :data:`OBJECTS`, ``pybullet_mug``, or an existing mesh file (by suffix); else InputError."""
+    if spec in OBJECTS or spec == "pybullet_mug":
+        return
+    path = Path(spec)
+    if path.suffix.lower() in meshes.MESH_SUFFIXES:
+        if not path.is_file():
+            msg = f"{path}: no such mesh file."
+            raise InputError(msg)
+        return
+    names = ", ".join([*OBJECTS, "pybullet_mug"])
+    suffixes = "/".join(meshes.MESH_SUFFIXES)
+    msg = f"Unknown object {spec!r}: give one of {names}, or a {suffixes} file."
+    raise InputError(msg)
+
+
+def object_from_spec(
+    spec: str,
+    *,
+    package_path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None = None,
+) -> Mesh:
+    """The mesh ``spec`` names: a generated object of :data:`OBJECTS` (default resolution),
+    ``pybullet_mug`` (:func:`pybullet_mug`) or a mesh file (:func:`load_mesh`, with
+    ``package_path`` for a URDF's ``package://`` meshes).
+
+    Raises
+    ------
+    InputError
+        An unknown name, or a mesh file that does not exist (:func:`check_object_spec`);
+        :class:`FileFormatError` for a file that cannot be read.
+    """
+    check_object_spec(spec)
+    if spec in OBJECTS:
+        return make_object(spec)
+    if spec == "pybullet_mug":
+        return pybullet_mug()
+    return load_mesh(spec, package_path=package_path)
 
 
 # --- files ------------------------------------------------------------------------------

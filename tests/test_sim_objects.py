@@ -472,3 +472,29 @@ def test_bowl_placement_puts_one_bowl_on_another():
     np.testing.assert_allclose(back @ T, np.eye(4), atol=1e-12)
     with pytest.raises(InputError, match="no known bowl"):
         objects.bowl_placement("pan", "mug")
+
+
+def test_object_from_spec_takes_names_and_mesh_files(tmp_path):
+    assert objects.object_from_spec("mug").name == "mug"
+    assert len(objects.object_from_spec("mug").faces) == len(objects.make_object("mug").faces)
+    assert objects.object_from_spec("pybullet_mug").name == "pybullet_mug"
+    goblet = objects.goblet(segments=8)
+    path = objects.write_obj(goblet, tmp_path / "cup.obj")
+    loaded = objects.object_from_spec(str(path))
+    assert loaded.name == "cup"
+    np.testing.assert_array_equal(loaded.vertices, goblet.vertices)
+    np.testing.assert_array_equal(loaded.faces, goblet.faces)
+    objects.check_object_spec(str(path))  # nothing loaded, nothing raised
+
+
+@pytest.mark.parametrize(
+    ("spec", "match"),
+    [
+        ("spoon", r"Unknown object 'spoon': give one of goblet, .*pybullet_mug, or a .*\.obj"),
+        ("missing.stl", r"missing\.stl: no such mesh file"),
+    ],
+)
+def test_object_specs_that_name_nothing_are_one_line_errors(spec, match):
+    for call in (objects.check_object_spec, objects.object_from_spec):
+        with pytest.raises(InputError, match=match):
+            call(spec)

@@ -88,48 +88,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(g)
 
 
-def load_object(spec: str, package_path: list[Path] | None = None):
-    """The mesh named by ``spec``: a generated object, ``pybullet_mug`` or a file."""
-    from edgeparts import io
-    from edgeparts.sim import objects
-
-    if spec in objects.OBJECTS:
-        return objects.make_object(spec)
-    if spec == "pybullet_mug":
-        return objects.pybullet_mug()
-    path = Path(spec)
-    if path.suffix.lower() in io.MESH_SUFFIXES:
-        if not path.is_file():
-            msg = f"{path}: no such mesh file."
-            raise InputError(msg)
-        return objects.load_mesh(path, package_path=package_path)
-    names = ", ".join([*objects.OBJECTS, "pybullet_mug"])
-    suffixes = "/".join(io.MESH_SUFFIXES)
-    msg = f"Unknown object {spec!r}: give one of {names}, or a {suffixes} file."
-    raise InputError(msg)
-
-
-def _check_object(spec: str) -> None:
-    """Fail on an unknown object name or a missing mesh file without loading anything."""
-    from edgeparts.sim import objects
-
-    if spec in objects.OBJECTS or spec == "pybullet_mug":
-        return
-    path = Path(spec)
-    if path.suffix.lower() in io.MESH_SUFFIXES:
-        if not path.is_file():
-            msg = f"{path}: no such mesh file."
-            raise InputError(msg)
-        return
-    load_object(spec)  # raises the one-line "Unknown object" error
-
-
 def check(args: argparse.Namespace) -> Path:
     """Validate every argument and path before any work; return the checkpoint folder.
 
     Resuming into an existing checkpoint folder is not an overwrite; an existing model file
     is, and needs --force.
     """
+    from edgeparts.sim import objects
     from edgeparts.sim.simulate import SimSettings
 
     check_int("--grasps", args.grasps, low=1)
@@ -142,7 +107,7 @@ def check(args: argparse.Namespace) -> Path:
     metres, radians = args.grasp_bandwidth
     check_float("--grasp-bandwidth METRES", metres, low=0.0, unit="metres")
     check_float("--grasp-bandwidth RADIANS", radians, low=0.0, unit="radians")
-    _check_object(args.object)
+    objects.check_object_spec(args.object)
     check_output_file(args.output, force=args.force, suffixes=(".npz",))
     checkpoint: Path = args.checkpoint or args.output.with_name(args.output.name + ".grasps")
     if checkpoint.exists() and not checkpoint.is_dir():
@@ -156,12 +121,13 @@ def check(args: argparse.Namespace) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate, build the model, save it and print a summary."""
+    from edgeparts.sim import objects
     from edgeparts.sim.simulate import SimSettings, build_model, planner_points, simulate_grasps
 
     checkpoint = check(args)
     console = Console(args)
     settings = SimSettings(mu=args.mu, threshold=args.threshold)
-    mesh = load_object(args.object, args.package_path)
+    mesh = objects.object_from_spec(args.object, package_path=args.package_path)
     rng = np.random.default_rng(np.random.SeedSequence([args.seed, 0]))
     console.status(
         f"edgeparts simulate: {mesh.name}, {len(mesh.faces)} triangles, seed {args.seed}"
