@@ -888,3 +888,33 @@ def test_single_pass_recovers_two_frames_swapped_on_one_topic(tmp_path):
         stamps, rights = rec.pair_stamps().tolist(), rec._pairing().right.tolist()
         assert pairs == list(zip(stamps, rights, strict=True))
     assert len(pairs) == 12
+
+
+def test_check_recording_and_is_recording_tell_recordings_from_other_paths(tmp_path):
+    from edgeparts.bags import check_recording, is_recording
+
+    bag = tmp_path / "one.bag"
+    with RecordingWriter(bag) as writer:
+        writer.write_image(1, "left", np.zeros((4, 6), np.uint8), "stereo_left")
+    assert check_recording(bag) == bag
+    assert check_recording(str(bag), "BAG", read=False) == bag
+    folder = tmp_path / "ros2"
+    folder.mkdir()
+    (folder / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    assert check_recording(folder, read=False) == folder
+    assert [is_recording(p) for p in (bag, folder, tmp_path / "x.MCAP", tmp_path / "x.npz")] == [
+        True,
+        True,
+        True,
+        False,
+    ]
+    (tmp_path / "broken.db3").write_bytes(b"not sqlite")
+    for path, error, match in (
+        (tmp_path, InputError, r"--pan .* is a folder but not a ROS 2 bag \(no metadata\.yaml\)"),
+        (tmp_path / "m.npz", InputError, r"--pan .*m\.npz is not a recording: give a ROS 1"),
+        (tmp_path / "gone.mcap", InputError, r"--pan .*gone\.mcap: no such file"),
+        (tmp_path / "broken.db3", FileFormatError, r"broken\.db3"),
+    ):
+        with pytest.raises(error, match=match) as info:
+            check_recording(path, "--pan")
+        assert "\n" not in str(info.value)

@@ -6,7 +6,8 @@ and one grasp outcome per trial; topic and frame names come from a :class:`Recor
 The contract (topics, types, frames, the ``GraspOutcome`` message, trial semantics) is
 described in ``docs/recording.md``.
 
-Read with :func:`open_recording` (a :class:`Recording`), write with
+Read with :func:`open_recording` (a :class:`Recording`; :func:`check_recording` checks a path
+before, :func:`is_recording` tells one from other files), write with
 :class:`RecordingWriter`; :class:`TfBuffer` composes and interpolates tf trees. The message
 types a bag does not define (ROS 2 bags recorded before Iron define none) are read with a
 typestore, one of :data:`TYPESTORES`: ROS 1 Noetic or ROS 2 Humble unless named
@@ -36,7 +37,7 @@ from edgeparts.bags.contract import (
     wxyz_from_ros_quaternion,
 )
 from edgeparts.bags.decode import IMAGE_ENCODINGS, camera_info_from_msg, decode_image
-from edgeparts.bags.reader import Recording, open_recording
+from edgeparts.bags.reader import Recording, check_recording, is_recording, open_recording
 from edgeparts.bags.tf import TfBuffer
 from edgeparts.bags.values import JointStates, RecordingSummary, StereoPair, TopicSummary
 from edgeparts.bags.writer import RecordingWriter
@@ -58,7 +59,9 @@ __all__ = [
     "TopicSummary",
     "Trial",
     "camera_info_from_msg",
+    "check_recording",
     "decode_image",
+    "is_recording",
     "make_typestore",
     "open_recording",
     "parse_typestore",

@@ -1081,3 +1081,57 @@ def open_recording(
         msg = f"Expected config to be a RecordingConfig, got {type(config).__name__}."
         raise InputError(msg)
     return Recording(resolved, storages[0], cfg, typestore)
+
+
+def is_recording(path: str | os.PathLike[str]) -> bool:
+    """True for a path that names a recording: a ``.bag``, ``.mcap`` or ``.db3`` file (by
+    suffix; it need not exist) or a ROS 2 bag directory (one holding ``metadata.yaml``)."""
+    path = Path(path)
+    return Storage.from_suffix(path) is not None or (path / "metadata.yaml").is_file()
+
+
+def check_recording(
+    path: str | os.PathLike[str],
+    name: str = "recording",
+    config: RecordingConfig | None = None,
+    *,
+    read: bool = True,
+) -> Path:
+    """Return ``path`` if it is a recording that opens; else a one-line error naming it.
+
+    Parameters
+    ----------
+    path : path-like
+        A ``.bag``, ``.mcap`` or ``.db3`` file, or a ROS 2 bag directory.
+    name : str
+        Names the input in messages (e.g. the flag ``"BAG"`` or ``"--pan"``).
+    config : RecordingConfig, optional
+        As for :func:`open_recording`.
+    read : bool
+        Also open it (its header and index are read, in milliseconds).
+
+    Raises
+    ------
+    InputError
+        A folder that is not a ROS 2 bag, another suffix, or a file that does not exist.
+    FileFormatError
+        A recording that cannot be opened.
+    """
+    path = Path(path)
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            msg = f"{name} {path} is a folder but not a ROS 2 bag (no metadata.yaml)."
+            raise InputError(msg)
+    elif Storage.from_suffix(path) is None:
+        msg = (
+            f"{name} {path} is not a recording: give a ROS 1 .bag, a ROS 2 .mcap or .db3 file, "
+            "or a ROS 2 bag folder."
+        )
+        raise InputError(msg)
+    elif not path.is_file():
+        msg = f"{name} {path}: no such file; give a recording."
+        raise InputError(msg)
+    if read:
+        with open_recording([path], config):
+            pass
+    return path

@@ -263,7 +263,7 @@ def _config_names() -> list[str]:
 def _real_robot_inputs(args: argparse.Namespace) -> dict[str, Path]:
     """The two objects' files (none with --trials), checked to exist and be of a kind
     real-robot reads (an .npz model or a recording)."""
-    from edgeparts.pipelines.commands.ingest import check_recording
+    from edgeparts.bags import check_recording
     from edgeparts.pipelines.demo import check_sample_data, sample_data_dir
 
     paths: dict[str, Path] = {}

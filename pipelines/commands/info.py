@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from edgeparts import io
+from edgeparts.bags import is_recording
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.pipelines.commands.common import Console
 
@@ -60,14 +61,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="message types for bags without definitions, e.g. ros2_foxy (default "
         "ros2_humble, ros1_noetic for ROS 1)",
     )
-
-
-_BAG_SUFFIXES = (".bag", ".mcap", ".db3")
-
-
-def is_bag(path: Path) -> bool:
-    """True for a ROS1 .bag, a ROS2 .mcap / .db3 file, or a ROS2 bag folder."""
-    return path.suffix.lower() in _BAG_SUFFIXES or (path / "metadata.yaml").is_file()
 
 
 def _bag(path: Path, config_path: Path | None, typestore: str | None) -> tuple[str, dict]:
@@ -265,7 +258,7 @@ def check(args: argparse.Namespace) -> None:
         if not path.exists():
             msg = f"{path}: no such file or folder."
             raise InputError(msg)
-        if path.is_dir() and not is_bag(path):
+        if path.is_dir() and not is_recording(path):
             msg = f"{path} is a folder but not a ROS 2 bag (no metadata.yaml); give a file."
             raise InputError(msg)
 
@@ -291,7 +284,7 @@ def run(args: argparse.Namespace) -> int:
     console = Console(args)
     entries: list[dict[str, Any]] = []
     for path in args.files:
-        if is_bag(path):
+        if is_recording(path):
             text, data = _bag(path, args.config, args.typestore)
             entries.append({"path": str(path), "recording": data})
         else:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -87,39 +86,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser)
 
 
-def progress_bar(quiet: bool) -> Callable[[str, int], Callable[[], None]] | None:
-    """A ``progress(description, total)`` factory of bars on stderr (one line every few
-    seconds when stderr is not a terminal), or None when ``quiet``."""
-    return Console(argparse.Namespace(quiet=quiet)).progress_factory("view")
-
-
-_BAG_SUFFIXES = (".bag", ".mcap", ".db3")
-
-
-def check_recording(path: Path, flag: str, config: Any = None, *, read: bool = True) -> Path:
-    """``path`` if it is a recording (a .bag, .mcap or .db3 file, or a ROS 2 bag folder)
-    that opens (its header and index are read, in milliseconds; with ``read``); else
-    InputError or FileFormatError naming ``flag`` and the path."""
-    if path.is_dir():
-        if not (path / "metadata.yaml").is_file():
-            msg = f"{flag} {path} is a folder but not a ROS 2 bag (no metadata.yaml)."
-            raise InputError(msg)
-    elif path.suffix.lower() not in _BAG_SUFFIXES:
-        msg = (
-            f"{flag} {path} is not a recording: give a ROS 1 .bag, a ROS 2 .mcap or .db3 file, "
-            "or a ROS 2 bag folder."
-        )
-        raise InputError(msg)
-    else:
-        check_input_file(path, flag, "recording")
-    if read:
-        from edgeparts.bags import open_recording
-
-        with open_recording([path], config):
-            pass
-    return path
-
-
 def _config(args: argparse.Namespace) -> Any:
     """The recording config of --config and --typestore, or None."""
     from edgeparts.bags import RecordingConfig
@@ -134,6 +100,8 @@ def _config(args: argparse.Namespace) -> Any:
 
 def check(args: argparse.Namespace) -> None:
     """Validate every argument and path before any work (the recordings are opened)."""
+    from edgeparts.bags import check_recording
+
     check_int("--seed", args.seed, low=0)
     if args.typestore is not None:
         from edgeparts.bags import parse_typestore
