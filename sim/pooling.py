@@ -27,7 +27,10 @@ from edgeparts.errors import FileFormatError, InputError
 from edgeparts.io.files import write_text_atomic
 from edgeparts.sim.stats import transfer_ratio
 
-__all__ = ["COLUMNS", "pool_table3", "read_table3", "write_pooled"]
+__all__ = ["COLUMNS", "POOLED_FILES", "pool_table3", "read_table3", "write_pooled"]
+
+#: What :func:`write_pooled` writes into its output folder.
+POOLED_FILES = ("table3.csv", "table3_pooled.csv", "table3_pooled.md")
 
 #: Columns of a run's ``table3.csv`` that pooling needs (the run also writes the ratios).
 COLUMNS = (

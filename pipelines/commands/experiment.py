@@ -41,18 +41,6 @@ RESTART_HELP = "discard the results in every checkpoint the run uses and start o
 HELP = "reproduce the paper's experiments (paper-sim: Tables I-III; real-robot: Fig. 11-13)"
 OBJECTS = ["goblet", "mug", "teapot", "wine_glass"]
 OBJECTS_HELP = "the simulated objects, at least three distinct ones, each held out in turn"
-#: What real-robot writes into its output folder (its recordings/ are reused, not outputs).
-REAL_ROBOT_FILES = (
-    "pan_parts.csv",
-    "knife_parts.csv",
-    "fig11a.*",
-    "fig11b.*",
-    "fig12.*",
-    "fig13.*",
-    "real_robot.md",
-    "real_robot.json",
-)
-POOL_FILES = ("table3.csv", "table3_pooled.csv", "table3_pooled.md")
 
 PAPER_SIM_DOC = """Run the simulated leave-one-out experiment of Sec. V-A (Tables I-III).
 
@@ -312,7 +300,9 @@ def check_real_robot(args: argparse.Namespace) -> dict[str, Path]:
     check_int("--seed", args.seed, low=0)
     check_parallel(args)
     paths = _real_robot_inputs(args)
-    check_output_folder(args.output, force=args.force, outputs=REAL_ROBOT_FILES)
+    from edgeparts.pipelines.real_robot import OUTPUT_FILES
+
+    check_output_folder(args.output, force=args.force, outputs=OUTPUT_FILES)
     if args.rrd is not None:
         check_output_file(args.rrd, force=args.force, flag="--rrd", suffixes=(".rrd",))
     return paths
@@ -455,12 +445,14 @@ def check_pool(args: argparse.Namespace) -> None:
             msg = f"RUN {run}: no such folder; give finished paper-sim output folders."
             raise InputError(msg)
         check_input_file(run / "table3.csv", "RUN", "paper-sim table (is the run finished?)")
-    check_output_folder(args.output, force=args.force, outputs=POOL_FILES)
+    from edgeparts.sim.pooling import POOLED_FILES
+
+    check_output_folder(args.output, force=args.force, outputs=POOLED_FILES)
 
 
 def run_pool_command(args: argparse.Namespace) -> int:
     """Pool the runs' Table III and print the pooled table."""
-    from edgeparts.sim.pooling import read_table3, write_pooled
+    from edgeparts.sim.pooling import POOLED_FILES, read_table3, write_pooled
 
     check_pool(args)
     console = Console(args)
@@ -468,7 +460,7 @@ def run_pool_command(args: argparse.Namespace) -> int:
     pooled = write_pooled(runs, args.output)
     console.result((args.output / "table3_pooled.md").read_text(encoding="utf-8"))
     console.summary(
-        {"output": args.output, "runs": args.runs, "pooled": pooled, "files": POOL_FILES}
+        {"output": args.output, "runs": args.runs, "pooled": pooled, "files": POOLED_FILES}
     )
     return 0
 

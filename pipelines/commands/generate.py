@@ -42,16 +42,6 @@ from edgeparts.pipelines.commands.common import (
 NAME = "generate"
 HELP = "generate object models, the sample data or a simulated recording to try things on"
 KINDS = ("handles", "sample-data", "recording")
-#: What ``generate sample-data`` writes into its folder (:func:`write_sample_data`).
-SAMPLE_DATA_FILES = (
-    "pan.bag",
-    "knife.mcap",
-    "mug.db3",
-    "*.truth.npz",
-    "stereo_left.yaml",
-    "stereo_right.yaml",
-    "README.md",
-)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -110,6 +100,8 @@ def check(args: argparse.Namespace) -> None:
             msg = f"{name} is for `edgeparts generate recording`, not {args.kind}."
             raise InputError(msg)
     if args.kind == "sample-data":
+        from edgeparts.sim.recorder import SAMPLE_DATA_FILES
+
         check_output_folder(args.output, force=args.force, outputs=SAMPLE_DATA_FILES)
         return
     bodies = _bodies(args)

@@ -8,6 +8,7 @@ docstring describes the method and the seeding), :mod:`~edgeparts.pipelines.real
 
 from edgeparts.pipelines.real_robot.report import plot_fig11
 from edgeparts.pipelines.real_robot.run import (
+    OUTPUT_FILES,
     RECORDING_SCHEMA,
     load_object,
     record_explorations,
@@ -25,6 +26,7 @@ from edgeparts.pipelines.real_robot.scoring import (
 
 __all__ = [
     "CSV_COLUMNS",
+    "OUTPUT_FILES",
     "PAPER",
     "RECORDING_SCHEMA",
     "OptimumTest",

@@ -80,6 +80,20 @@ _EXPLORATIONS = (("pan", ".bag"), ("knife", ".mcap"))
 # -- inputs -------------------------------------------------------------------------------
 
 
+#: What :func:`run_real_robot` writes into its output folder (glob patterns; the recordings/
+#: of :func:`record_explorations` are reused, not outputs).
+OUTPUT_FILES = (
+    "pan_parts.csv",
+    "knife_parts.csv",
+    "fig11a.*",
+    "fig11b.*",
+    "fig12.*",
+    "fig13.*",
+    "real_robot.md",
+    "real_robot.json",
+)
+
+
 def load_object(
     path: str | Path,
     *,

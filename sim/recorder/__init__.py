@@ -75,6 +75,7 @@ from edgeparts.sim.recorder.truth import (
 
 __all__ = [
     "RECORDING_SOURCES",
+    "SAMPLE_DATA_FILES",
     "ExplorationSettings",
     "GroundTruth",
     "Oracle",
@@ -330,6 +331,17 @@ def code_fingerprint() -> str:
     digest.update(f"pybullet {metadata.version('pybullet')}".encode())
     return digest.hexdigest()
 
+
+#: What :func:`write_sample_data` writes into its folder (glob patterns).
+SAMPLE_DATA_FILES = (
+    "pan.bag",
+    "knife.mcap",
+    "mug.db3",
+    "*.truth.npz",
+    "stereo_left.yaml",
+    "stereo_right.yaml",
+    "README.md",
+)
 
 # The sample recordings: (file name, object, settings overrides). One per storage, raw and
 # compressed images, the message and the JSON outcome.
