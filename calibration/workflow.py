@@ -36,6 +36,7 @@ import numpy as np
 
 from edgeparts.camera import StereoRig, read_camera_info, write_camera_info
 from edgeparts.errors import EdgepartsError, FileFormatError, InputError
+from edgeparts.io.images import encode_png
 
 from .boards import Checkerboard, Detector, detect_corners
 from .handeye import (
@@ -528,11 +529,7 @@ def _calibrate_pairs(
     )  # fmt: skip
     coverage_png = coverage_figure(corners_left, corners_right, size)
     first = index[int(calibration.pairs[0])]
-    preview = rectified_preview(calibration.rig, *loaders[first]())
-    ok, png = cv2.imencode(".png", preview)
-    if not ok:  # pragma: no cover - encoding a uint8 BGR image does not fail
-        msg = "Cannot encode the rectified preview as PNG."
-        raise InputError(msg)
+    png = encode_png(rectified_preview(calibration.rig, *loaders[first]()), "rectified preview")
     rig = calibration.rig
     files = _write_outputs(
         out,
@@ -540,7 +537,7 @@ def _calibrate_pairs(
             "left.yaml": lambda p: write_camera_info(p, rig.left),
             "right.yaml": lambda p: write_camera_info(p, rig.right),
             "report.json": _json_writer(report),
-            "rectified_preview.png": _bytes_writer(png.tobytes()),
+            "rectified_preview.png": _bytes_writer(png),
             "reprojection_errors.png": _bytes_writer(errors_png),
             "coverage.png": _bytes_writer(coverage_png),
         },

@@ -450,8 +450,6 @@ def _demo_stereo(output: Path, seed: int, report: DemoReport, *, force: bool) ->
 
     ``force``: the rig folder's calibration files of an earlier run may be replaced.
     """
-    import cv2
-
     from edgeparts.calibration import Checkerboard, calibrate_stereo_folder
     from edgeparts.calibration.synthetic import random_board_poses, render_board
     from edgeparts.camera import CameraInfo, StereoRig, read_camera_info
@@ -473,7 +471,7 @@ def _demo_stereo(output: Path, seed: int, report: DemoReport, *, force: bool) ->
             ("right", right_cam, cam.left2right @ board2left),
         ):
             image = render_board(camera, board, pose)
-            write_bytes_atomic(boards / f"{side}_{i:02d}.png", _png(cv2, image))
+            write_bytes_atomic(boards / f"{side}_{i:02d}.png", io.encode_png(image))
     rig_dir = output / "rig"
     calibrate_stereo_folder(
         str(boards / "left_*.png"),
@@ -498,7 +496,7 @@ def _demo_stereo(output: Path, seed: int, report: DemoReport, *, force: bool) ->
     left2world = cam.look_at(centre, eye)
     frame = render.render_stereo(scene, cam, left2world)
     for side, image in (("left", frame.left), ("right", frame.right)):
-        report.files.append(write_bytes_atomic(output / f"mug_{side}.png", _png(cv2, image)))
+        report.files.append(write_bytes_atomic(output / f"mug_{side}.png", io.encode_png(image)))
     start = time.perf_counter()
     edges = stereo_edges(frame.left, frame.right, rig)
     ms = (time.perf_counter() - start) * 1e3
@@ -521,16 +519,10 @@ def _demo_stereo(output: Path, seed: int, report: DemoReport, *, force: bool) ->
     )
     report.files.append(write_edges_ply(output / "mug_edges.ply", edges))
     preview = draw_matches(frame.left, edges)
-    report.files.append(write_bytes_atomic(output / "mug_edges_preview.png", _png(cv2, preview)))
+    report.files.append(
+        write_bytes_atomic(output / "mug_edges_preview.png", io.encode_png(preview))
+    )
     report.files.extend([rig_dir / "left.yaml", rig_dir / "right.yaml", rig_dir / "report.json"])
-
-
-def _png(cv2, image: np.ndarray) -> bytes:
-    ok, data = cv2.imencode(".png", image)
-    if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
-        msg = "cv2.imencode failed on a demo image"
-        raise RuntimeError(msg)
-    return data.tobytes()
 
 
 def _demo_simulation(output: Path, seed: int, report: DemoReport) -> None:

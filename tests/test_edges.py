@@ -34,6 +34,7 @@ from edgeparts.edges import (
 )
 from edgeparts.edges.image import side_points
 from edgeparts.errors import EdgepartsError, FileFormatError, InputError
+from edgeparts.io import read_image
 from edgeparts.io.ply import read_ply
 from edgeparts.pipelines.commands import edges as edges_command
 
@@ -851,4 +852,4 @@ def test_camera_info_of_a_rectified_pair_is_used_as_is(plane_pair, plane_edges):
     e = stereo_edges(left, right, rectified)
     np.testing.assert_allclose(e.positions, plane_edges.positions, atol=1e-12)
     with pytest.raises(FileFormatError):
-        edges_command.read_image(Path("/nonexistent.png"), "left image")
+        read_image(Path("/nonexistent.png"), "left image")

@@ -957,3 +957,40 @@ def test_export_density_errors(tmp_path, name, density, fmt, match):
     with pytest.raises(InputError, match=match):
         io.export_density(tmp_path / name, density, fmt)
     assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------ images
+
+
+def test_images_round_trip_through_png(tmp_path):
+    import cv2
+
+    rng = np.random.default_rng(8)
+    bgr = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    grey16 = rng.integers(0, 65536, (5, 7), dtype=np.uint16)
+    for image in (bgr, grey16):
+        data = io.encode_png(image)
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        np.testing.assert_array_equal(
+            cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), image
+        )
+        path = tmp_path / f"{image.dtype}.png"
+        path.write_bytes(data)
+        back = io.read_image(path)
+        assert back.dtype == image.dtype
+        np.testing.assert_array_equal(back, image)
+    # An alpha channel is dropped on reading.
+    bgra = np.dstack([bgr, np.full((5, 7), 9, np.uint8)])
+    (tmp_path / "a.png").write_bytes(io.encode_png(bgra))
+    np.testing.assert_array_equal(io.read_image(tmp_path / "a.png"), bgr)
+
+
+def test_image_errors_name_the_file_or_the_array(tmp_path):
+    (tmp_path / "bad.png").write_bytes(b"not a png")
+    with pytest.raises(FileFormatError, match=r"missing\.png: no such left image file"):
+        io.read_image(tmp_path / "missing.png", "left image")
+    with pytest.raises(FileFormatError, match=r"bad\.png: cannot be read as an image"):
+        io.read_image(tmp_path / "bad.png")
+    for array in (np.zeros((2, 2), np.float64), np.zeros((2, 2, 2), np.uint8)):
+        with pytest.raises(InputError, match=r"Cannot encode the preview as PNG: expected uint8"):
+            io.encode_png(array, "preview")

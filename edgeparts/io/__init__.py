@@ -19,6 +19,7 @@
   :func:`load_grasps`).
 - :mod:`edgeparts.io.visual`: an object's visual density from a model, density or PLY file
   (:func:`load_visual`).
+- :mod:`edgeparts.io.images`: image files (:func:`read_image`, :func:`encode_png`).
 
 Every writer is atomic: it writes a temporary file next to the target, flushes and fsyncs
 it, then renames it over the target with :func:`os.replace`. A failed write leaves no partial
@@ -36,6 +37,7 @@ from edgeparts.io.density_export import (
 )
 from edgeparts.io.files import check_npz_array, read_header, read_npz, write_npz_atomic
 from edgeparts.io.grasps import GRASPS_SCHEMA, GRASPS_VERSION, load_grasps, save_grasps
+from edgeparts.io.images import encode_png, read_image
 from edgeparts.io.meshes import (
     MESH_SUFFIXES,
     TriangleMesh,
@@ -110,6 +112,7 @@ __all__ = [
     "PoseList",
     "TriangleMesh",
     "check_npz_array",
+    "encode_png",
     "export_density",
     "export_density_ply",
     "export_format",
@@ -128,6 +131,7 @@ __all__ = [
     "load_visual",
     "package_search_path",
     "read_header",
+    "read_image",
     "read_mesh",
     "read_npz",
     "read_ply",

@@ -24,9 +24,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from edgeparts import io
 from edgeparts.camera import StereoRig, read_camera_info
 from edgeparts.edges import StereoSettings, draw_matches, stereo_edges, write_edges_ply
-from edgeparts.errors import FileFormatError, InputError
+from edgeparts.errors import InputError
 from edgeparts.io.files import write_bytes_atomic
 from edgeparts.pipelines.commands.common import (
     Console,
@@ -62,21 +63,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser)
 
 
-def read_image(path: Path, what: str) -> np.ndarray:
-    """The image at ``path`` as uint8/uint16, grey or BGR; FileFormatError if unreadable."""
-    if not path.is_file():
-        msg = f"{path}: no such {what} file."
-        raise FileFormatError(msg)
-    data = np.fromfile(path, dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        msg = f"{path}: cannot be read as an image (expected PNG, JPEG, PPM, TIFF...)."
-        raise FileFormatError(msg)
-    if image.ndim == 3 and image.shape[2] == 4:
-        image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
-    return image
-
-
 def check(args: argparse.Namespace) -> None:
     """Validate every argument and path before any work."""
     low = check_float("--min-depth", args.min_depth, low=0.0, unit="metres")
@@ -104,8 +90,8 @@ def run(args: argparse.Namespace) -> int:
     except InputError as err:
         msg = f"{args.left_info} and {args.right_info} do not form a stereo rig: {err}"
         raise InputError(msg) from err
-    left = read_image(args.left, "left image")
-    right = read_image(args.right, "right image")
+    left = io.read_image(args.left, "left image")
+    right = io.read_image(args.right, "right image")
     left_info.check_image(left, f"left image {args.left}")
     right_info.check_image(right, f"right image {args.right}")
     settings = StereoSettings(min_depth=args.min_depth, max_depth=args.max_depth)
@@ -125,14 +111,11 @@ def run(args: argparse.Namespace) -> int:
     preview = None
     if args.preview is not None:
         image = left if left.dtype == np.uint8 else cv2.convertScaleAbs(left, alpha=255 / 65535)
-        ok, preview = cv2.imencode(".png", draw_matches(image, edges))
-        if not ok:  # pragma: no cover - PNG encoding of a uint8 BGR image does not fail
-            msg = f"Cannot encode the preview image for {args.preview}."
-            raise InputError(msg)
+        preview = io.encode_png(draw_matches(image, edges), f"preview image for {args.preview}")
     write_edges_ply(args.output, edges, binary=not args.ascii)
     if preview is not None:
         try:
-            write_bytes_atomic(args.preview, preview.tobytes())
+            write_bytes_atomic(args.preview, preview)
         except BaseException:  # no partial output: the PLY goes with its preview
             args.output.unlink(missing_ok=True)
             raise
