@@ -994,3 +994,33 @@ def test_image_errors_name_the_file_or_the_array(tmp_path):
     for array in (np.zeros((2, 2), np.float64), np.zeros((2, 2, 2), np.uint8)):
         with pytest.raises(InputError, match=r"Cannot encode the preview as PNG: expected uint8"):
             io.encode_png(array, "preview")
+
+
+# ------------------------------------------------------------------------ describe_file
+
+
+def test_describe_file_reads_only_the_header(tmp_path):
+    from edgeparts.models import ObjectModel
+
+    density = _oriented(symmetry="directed")
+    path = io.save_model(tmp_path / "cup.npz", ObjectModel("cup", density, frame="cup_link"))
+    text = io.describe_file(path)
+    lines = text.splitlines()
+    assert lines[0] == f"{path}:"
+    assert lines[1].split() == ["schema", "edgeparts.model", "v1"]
+    assert "  name        cup" in lines
+    assert "  frame       cup_link" in lines
+    assert "  visual      paper h=8.0 mm sigma=0.25 rad directed" in lines
+    assert io.describe_file(path, io.read_header(path)) == text
+    header = {**io.read_header(path), "version": 2}
+    assert "v2 (newer than v1, which this edgeparts reads)" in io.describe_file(path, header)
+    saved = io.save_density(tmp_path / "d.npz", _poses())
+    assert "  class       PoseDensity" in io.describe_file(saved).splitlines()
+    assert set(io.DESCRIBED_SCHEMAS) == {
+        io.DENSITY_SCHEMA, io.MODEL_SCHEMA, io.LIBRARY_SCHEMA, io.DICTIONARY_SCHEMA,
+        io.GRASPS_SCHEMA,
+    }  # fmt: skip
+    with pytest.raises(FileFormatError, match=r"holds schema 'x\.y', which this edgeparts does"):
+        io.describe_file(path, {"schema": "x.y", "version": 1})
+    with pytest.raises(FileFormatError, match=r"its header's 'objects' is not a list"):
+        io.describe_file(path, {"schema": io.LIBRARY_SCHEMA, "version": 1, "objects": 3})

@@ -20,6 +20,8 @@
 - :mod:`edgeparts.io.visual`: an object's visual density from a model, density or PLY file
   (:func:`load_visual`).
 - :mod:`edgeparts.io.images`: image files (:func:`read_image`, :func:`encode_png`).
+- :mod:`edgeparts.io.describe`: what a file holds, as text, from its header
+  (:func:`describe_file`, ``edgeparts info``).
 
 Every writer is atomic: it writes a temporary file next to the target, flushes and fsyncs
 it, then renames it over the target with :func:`os.replace`. A failed write leaves no partial
@@ -35,6 +37,7 @@ from edgeparts.io.density_export import (
     export_density,
     export_format,
 )
+from edgeparts.io.describe import DESCRIBED_SCHEMAS, describe_file
 from edgeparts.io.files import check_npz_array, read_header, read_npz, write_npz_atomic
 from edgeparts.io.grasps import GRASPS_SCHEMA, GRASPS_VERSION, load_grasps, save_grasps
 from edgeparts.io.images import encode_png, read_image
@@ -93,6 +96,7 @@ __all__ = [
     "DEFAULT_POSE_TOPIC",
     "DENSITY_SCHEMA",
     "DENSITY_VERSION",
+    "DESCRIBED_SCHEMAS",
     "DICTIONARY_SCHEMA",
     "DICTIONARY_VERSION",
     "EXPORT_FORMATS",
@@ -112,6 +116,7 @@ __all__ = [
     "PoseList",
     "TriangleMesh",
     "check_npz_array",
+    "describe_file",
     "encode_png",
     "export_density",
     "export_density_ply",

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +34,6 @@ from edgeparts.pipelines.commands.common import Console
 
 NAME = "info"
 HELP = "print what an edgeparts file holds"
-
-_MM = 1000.0  # millimetres per metre, for display
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -92,162 +88,6 @@ def _bag(path: Path, config_path: Path | None, typestore: str | None) -> tuple[s
     return "\n".join(lines), data
 
 
-def _mm(value: Any) -> str:
-    return f"{value * _MM:.1f}" if isinstance(value, int | float) else "?"
-
-
-def _kernel(entry: Any) -> str:
-    """A density entry as 'kernel h=.. mm sigma=.. rad [symmetry]'."""
-    if not isinstance(entry, Mapping):
-        return "none"
-    params = entry.get("params", {})
-    if not isinstance(params, Mapping):
-        return str(entry.get("class", "?"))
-    text = (
-        f"{params.get('kernel', '?')} h={_mm(params.get('position_bandwidth'))} mm "
-        f"sigma={params.get('orientation_bandwidth', '?')} rad"
-    )
-    return f"{text} {params['symmetry']}" if "symmetry" in params else text
-
-
-def _diameter(entry: Mapping[str, Any]) -> str:
-    sphere = entry.get("bounding_sphere")
-    radius = sphere.get("radius") if isinstance(sphere, Mapping) else None
-    return _mm(2 * radius) if isinstance(radius, int | float) else "?"
-
-
-def _pairs(value: Any) -> list[tuple[str, str]]:
-    """The items of a JSON object, values as text (lists and objects as JSON)."""
-    if not isinstance(value, Mapping):
-        return []
-    return [
-        (str(key), json.dumps(item) if isinstance(item, list | dict) else str(item))
-        for key, item in value.items()
-    ]
-
-
-def _items(path: Path, header: Mapping[str, Any], key: str) -> list[Mapping[str, Any]]:
-    items = header.get(key, [])
-    if not isinstance(items, list) or not all(isinstance(item, Mapping) for item in items):
-        msg = f"{path}: its header's {key!r} is not a list of JSON objects."
-        raise FileFormatError(msg)
-    return items
-
-
-def _describe_density(path: Path, header: Mapping[str, Any]) -> list[str]:
-    lines: list[str] = []
-    if "class" in header:
-        lines.append(f"  class       {header['class']}")
-    if "n_kernels" in header:
-        lines.append(f"  kernels     {header['n_kernels']}")
-    for key, value in _pairs(header.get("params")) + _pairs(header.get("metadata")):
-        lines.append(f"  {key:<11} {value}")
-    return lines
-
-
-def _describe_model(path: Path, header: Mapping[str, Any]) -> list[str]:
-    lines = [
-        f"  name        {header.get('name')}",
-        f"  frame       {header.get('frame')}",
-        f"  points      {header.get('n_points')}",
-        f"  grasps      {header.get('n_grasps')}",
-        f"  failed      {header.get('n_failed_grasps')}",
-        f"  diameter    {_diameter(header)} mm",
-        f"  visual      {_kernel(header.get('visual'))}",
-        f"  grasp kde   {_kernel(header.get('grasps'))}",
-    ]
-    for key, value in _pairs(header.get("metadata")):
-        lines.append(f"  {key:<11} {_short(value)}")
-    return lines
-
-
-def _short(text: str, limit: int = 200) -> str:
-    """Long metadata values (per-trial lists) cut to ``limit`` characters; --json has all."""
-    return text if len(text) <= limit else text[: limit - 25] + f"... ({len(text)} chars)"
-
-
-def _describe_library(path: Path, header: Mapping[str, Any]) -> list[str]:
-    objects = _items(path, header, "objects")
-    lines = [f"  objects     {header.get('n_objects', len(objects))}"]
-    rows = [
-        (
-            str(o.get("name")),
-            str(o.get("frame")),
-            str(o.get("n_points")),
-            str(o.get("n_grasps")),
-            str(o.get("n_failed_grasps")),
-            _diameter(o),
-            _kernel(o.get("visual")),
-        )
-        for o in objects
-    ]
-    titles = ("name", "frame", "points", "grasps", "failed", "diam mm", "visual kernel")
-    return lines + _table(titles, rows)
-
-
-def _describe_dictionary(path: Path, header: Mapping[str, Any]) -> list[str]:
-    parts = _items(path, header, "parts")
-    lines = [
-        f"  c           {header.get('c')}",
-        f"  parts       {header.get('n_parts', len(parts))}",
-    ]
-    for key, value in _pairs(header.get("params")):
-        lines.append(f"  {key:<11} {value}")
-    rows = []
-    for rank, part in enumerate(parts, start=1):
-        generality, stderr = part.get("generality"), part.get("stderr")
-        score = (
-            f"{generality:.3f} +/- {stderr:.3f}"
-            if isinstance(generality, int | float) and isinstance(stderr, int | float)
-            else "?"
-        )
-        rows.append(
-            (
-                str(rank),
-                str(part.get("source")),
-                _mm(part.get("radius")),
-                score,
-                str(part.get("n_points")),
-                str(part.get("n_grasps")),
-            )
-        )
-    return lines + _table(("rank", "source", "radius mm", "generality", "points", "grasps"), rows)
-
-
-def _describe_grasps(path: Path, header: Mapping[str, Any]) -> list[str]:
-    lines = [
-        f"  {key:<11} {header.get(key)}"
-        for key in ("n_grasps", "frame", "object", "dictionary", "seed", "c")
-    ]
-    parts = _items(path, header, "parts")
-    weights, counts = header.get("part_weights", []), header.get("grasps_per_part", [])
-    rows = []
-    for k, part in enumerate(parts):
-        weight = weights[k] if isinstance(weights, list) and k < len(weights) else None
-        count = counts[k] if isinstance(counts, list) and k < len(counts) else "?"
-        share = f"{weight:.3f}" if isinstance(weight, int | float) else "?"
-        rows.append((str(k), str(part.get("source")), _mm(part.get("radius")), str(count), share))
-    return lines + _table(("part", "source", "radius mm", "grasps", "share of mass"), rows)
-
-
-def _table(titles: tuple[str, ...], rows: Sequence[tuple[str, ...]]) -> list[str]:
-    widths = [max(len(cell) for cell in column) for column in zip(titles, *rows, strict=True)]
-    lines = []
-    for row in (titles, *rows):
-        cells = (cell.ljust(width) for cell, width in zip(row, widths, strict=True))
-        lines.append(("  " + "  ".join(cells)).rstrip())
-    return lines
-
-
-_SUMMARIES: dict[str, tuple[int, Callable[[Path, Mapping[str, Any]], list[str]]]] = {
-    io.DENSITY_SCHEMA: (io.DENSITY_VERSION, _describe_density),
-    io.MODEL_SCHEMA: (io.MODEL_VERSION, _describe_model),
-    io.LIBRARY_SCHEMA: (io.LIBRARY_VERSION, _describe_library),
-    io.DICTIONARY_SCHEMA: (io.DICTIONARY_VERSION, _describe_dictionary),
-    io.GRASPS_SCHEMA: (io.GRASPS_VERSION, _describe_grasps),
-}
-
-
 def check(args: argparse.Namespace) -> None:
     """Validate the arguments before reading any file."""
     if args.typestore is not None:  # an unknown name fails before any file is read
@@ -263,21 +103,6 @@ def check(args: argparse.Namespace) -> None:
             raise InputError(msg)
 
 
-def _summary(path: Path, header: Mapping[str, Any]) -> str:
-    """The readable summary of an edgeparts file's header."""
-    schema, version = header["schema"], header["version"]
-    if schema not in _SUMMARIES:
-        msg = (
-            f"{path} holds schema {schema!r}, which edgeparts info does not know; it reads "
-            f"{', '.join(sorted(_SUMMARIES))} (try --json)."
-        )
-        raise FileFormatError(msg)
-    supported, summary = _SUMMARIES[schema]
-    newer = f" (newer than v{supported}, which this edgeparts reads)" if version > supported else ""
-    lines = [f"{path}:", f"  schema      {schema} v{version}{newer}", *summary(path, header)]
-    return "\n".join(lines)
-
-
 def run(args: argparse.Namespace) -> int:
     """Print a summary of each file's header (or recording); with --json, one object."""
     check(args)
@@ -289,7 +114,13 @@ def run(args: argparse.Namespace) -> int:
             entries.append({"path": str(path), "recording": data})
         else:
             header = io.read_header(path)
-            text = "" if args.json else _summary(path, header)
+            if not args.json and header["schema"] not in io.DESCRIBED_SCHEMAS:
+                msg = (
+                    f"{path} holds schema {header['schema']!r}, which edgeparts info does not "
+                    f"know; it reads {', '.join(sorted(io.DESCRIBED_SCHEMAS))} (try --json)."
+                )
+                raise FileFormatError(msg)
+            text = "" if args.json else io.describe_file(path, header)
             entries.append({"path": str(path), "header": header})
         console.result(text)  # each file as soon as it is read
     console.summary({"files": entries})
