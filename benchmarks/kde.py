@@ -15,9 +15,9 @@ prints a Markdown table with the anchored Nuklei times and the speed-up targets,
 memory of a 10^5-kernel density measured in a fresh subprocess.
 
 Setup (as the anchor's): kernels are surface points of the synthetic mug
-(:func:`edgeparts.synthetic.sample_mug`) with outward normals; near-surface queries are
+(:func:`edgeparts.datasets.solids.sample_mug`) with outward normals; near-surface queries are
 10^4 independent surface samples with 3 mm position noise and 0.2 rad direction noise. SE(3)
-kernels and queries are :func:`edgeparts.synthetic.surface_grasps` poses (20 mm out along
+kernels and queries are :func:`edgeparts.datasets.solids.surface_grasps` poses (20 mm out along
 the normal, z along -normal, random roll), the queries with 3 mm and 0.2 rad rotation
 noise. The last row uses 10^4 queries uniform in the kernels' bounding box with uniform
 directions. Every data set has its own seed derived from ``--seed``, so filtering rows does
@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
-from edgeparts.synthetic import perturb, perturb_poses, sample_mug, surface_grasps  # noqa: E402
+from edgeparts.datasets.solids import perturb, perturb_poses, sample_mug, surface_grasps  # noqa: E402
 
 N_QUERIES = 10_000
 POSITION_NOISE = 0.003  # metres

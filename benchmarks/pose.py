@@ -2,13 +2,14 @@
 
 Protocol (the issue's; Nuklei's figures in benchmarks/anchors.toml used Nuklei's own, see
 ``NUKLEI``): for each object in {mug, bracket} and each setting in {full, partial,
-partial+table} (see :func:`edgeparts.scenes.make_scene`), ``--trials`` trials. In each trial
+partial+table} (see :func:`edgeparts.datasets.observations.make_scene`), ``--trials``
+trials. In each trial
 
 - the *model* is an independent 2000-point sample of the object with outward normals, in
-  the object frame (:func:`edgeparts.scenes.sample_object`);
-- the *scene* is :func:`edgeparts.scenes.make_scene`: 3000 points under a random pose with
-  1 mm position and 0.09 rad normal noise (a partial view, and a table top, as the setting
-  says);
+  the object frame (:func:`edgeparts.datasets.observations.sample_object`);
+- the *scene* is :func:`edgeparts.datasets.observations.make_scene`: 3000 points under a
+  random pose with 1 mm position and 0.09 rad normal noise (a partial view, and a table
+  top, as the setting says);
 - both are fitted with ``OrientedPointDensity(h=4 mm, sigma=0.3 rad, kernel="paper",
   symmetry="directed")`` and ``edgeparts.pose.align(model, scene, rng=...)`` is timed
   (wall clock, one thread, after one untimed warm-up alignment that compiles the JIT code);
@@ -43,8 +44,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from edgeparts.density import OrientedPointDensity  # noqa: E402
-from edgeparts.scenes import (  # noqa: E402
+from edgeparts.datasets.observations import (  # noqa: E402
     SceneObject,
     SceneSetting,
     add_distance,
@@ -52,6 +52,7 @@ from edgeparts.scenes import (  # noqa: E402
     rotation_error,
     sample_object,
 )
+from edgeparts.density import OrientedPointDensity  # noqa: E402
 
 OBJECTS = tuple(o.value for o in SceneObject)
 SETTINGS = tuple(s.value for s in SceneSetting)

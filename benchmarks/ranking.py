@@ -1,6 +1,6 @@
 """Time and memory of ranking candidate parts (Sec. IV-B) over a generated library.
 
-Builds :func:`edgeparts.testbed.handle_library` (bodies cylinder, box, sphere; ``--points``
+Builds :func:`edgeparts.datasets.testbed.handle_library` (bodies cylinder, box, sphere; ``--points``
 surface points and ``--grasps`` successful grasps each), ranks ``--parts`` candidate parts
 with :func:`edgeparts.parts.rank_parts` on ``--workers`` local processes, and prints a
 Markdown table of wall time, time per part and peak memory against the targets (<= 120 s,
@@ -31,7 +31,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import psutil  # noqa: E402  (a dependency of dask.distributed)
 
-from edgeparts import testbed  # noqa: E402
+from edgeparts.datasets import testbed  # noqa: E402
 from edgeparts.parts import rank_parts  # noqa: E402
 
 WALL_TARGET_S = 120.0

@@ -3,9 +3,9 @@
 - :mod:`~edgeparts.calibration.boards`: the board model, detection, one canonical corner order;
 - :mod:`~edgeparts.calibration.stereo`: OpenCV stereo calibration, report, rectified preview;
 - :mod:`~edgeparts.calibration.plots`: the report's figures (reprojection errors, coverage);
-- :mod:`~edgeparts.calibration.refine`: pycolmap rig bundle adjustment;
+- :mod:`~edgeparts.calibration.bundle_adjustment`: pycolmap rig bundle adjustment;
 - :mod:`~edgeparts.calibration.handeye`: hand-eye calibration (AX = XB) and its residuals;
-- :mod:`~edgeparts.calibration.synthetic`: exact rendered boards for tests and benchmarks.
+- :mod:`~edgeparts.calibration.board_render`: exact rendered boards for tests and benchmarks.
 
 See ``docs/calibration.md``. Submodules load on first use.
 """
@@ -31,8 +31,8 @@ _EXPORTS = {
     "corner_coverage": "plots",
     "coverage_figure": "plots",
     "reprojection_figure": "plots",
-    "RigRefinement": "refine",
-    "refine_stereo_rig": "refine",
+    "RigRefinement": "bundle_adjustment",
+    "refine_stereo_rig": "bundle_adjustment",
     "HandEyeCalibration": "handeye",
     "HandEyeMethod": "handeye",
     "HandEyeSetup": "handeye",
@@ -41,8 +41,8 @@ _EXPORTS = {
     "calibrate_hand_eye": "handeye",
     "hand_eye_report": "handeye",
     "read_robot_poses": "handeye",
-    "random_board_poses": "synthetic",
-    "render_board": "synthetic",
+    "random_board_poses": "board_render",
+    "render_board": "board_render",
 }
 
 __all__ = sorted(_EXPORTS)

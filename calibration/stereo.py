@@ -8,7 +8,7 @@
    intrinsics fixed (``CALIB_FIX_INTRINSIC``);
 3. ``opencv_joint``: everything jointly (``CALIB_USE_INTRINSIC_GUESS`` and
    ``CALIB_USE_EXTRINSIC_GUESS``), kept only where it lowers the stereo RMS;
-4. ``pycolmap``: the rig bundle adjustment of :func:`~edgeparts.calibration.refine.
+4. ``pycolmap``: the rig bundle adjustment of :func:`~edgeparts.calibration.bundle_adjustment.
    refine_stereo_rig` from the best OpenCV stage, kept only if it is not worse.
 
 Every stage is scored the same way: board poses ``board2left`` per pair, right poses
@@ -34,7 +34,7 @@ from edgeparts.camera import StereoRig
 from edgeparts.errors import InputError
 
 from .boards import Checkerboard, Detector, detect_corners, project_points, to_gray
-from .refine import RigRefinement, refine_stereo_rig
+from .bundle_adjustment import RigRefinement, refine_stereo_rig
 
 __all__ = [
     "MAX_BASELINE",

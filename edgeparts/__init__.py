@@ -39,6 +39,7 @@ _EXPORTS = {
 _SUBMODULES = (
     "bags",
     "camera",
+    "datasets",
     "density",
     "edges",
     "edges2d",
@@ -51,9 +52,7 @@ _SUBMODULES = (
     "parts",
     "pose",
     "ppf",
-    "scenes",
-    "synthetic",
-    "testbed",
+    "visibility",
     "viz",
 )
 

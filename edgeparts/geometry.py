@@ -32,7 +32,8 @@ from edgeparts.errors import InputError
 # fmt: off
 __all__ = [
     "canonical_quaternions", "check_count", "check_directions", "check_positions",
-    "check_quaternions", "check_rng", "check_scalar", "check_transforms", "check_weights",
+    "check_quaternions", "check_rng", "check_scalar", "check_transform", "check_transforms",
+    "check_weights",
     "compose_pq", "concatenate_transforms", "invert_pq",
     "invert_transforms", "matrix_from_quaternion", "matrix_from_rotvec", "pq_from_transform",
     "quaternion_angle", "quaternion_conjugate", "quaternion_from_matrix", "quaternion_from_rotvec",
@@ -238,6 +239,34 @@ def check_quaternions(quaternions, name: str = "quaternions", atol: float = 1e-6
     ndarray of shape (n, 4), float64
     """
     return _quats(quaternions, name, batch=True, atol=atol)
+
+
+def check_transform(a2b, name: str = "transform", atol: float = 1e-6) -> np.ndarray:
+    """Validate one rigid transform.
+
+    Parameters
+    ----------
+    a2b : array_like of shape (4, 4), translation in metres
+        Bottom row (0, 0, 0, 1) and rotation block orthonormal with determinant +1, within
+        ``atol``.
+    name : str
+        Name of the input, used in error messages.
+    atol : float
+
+    Returns
+    -------
+    ndarray of shape (4, 4), float64
+
+    Raises
+    ------
+    InputError
+        On another shape, non-finite or non-numeric values, or a non-rigid matrix.
+    """
+    arr = _as_float(a2b, name)
+    if arr.shape != (4, 4):
+        msg = f"Expected {name} with shape (4, 4), got {arr.shape}."
+        raise InputError(msg)
+    return _transforms(arr, name, atol=atol)
 
 
 def check_transforms(transforms, name: str = "transforms", atol: float = 1e-6) -> np.ndarray:

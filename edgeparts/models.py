@@ -12,7 +12,7 @@ All are frozen dataclasses validated on construction; a bad field raises
 :class:`~edgeparts.errors.InputError` naming the field, the value and what is valid. Arrays
 are stored read-only and metadata as a private, read-only copy. The densities are held, not
 copied: treat them as read-only once they are part of a model (do not refit them).
-Lengths are metres, angles radians. Files: :mod:`edgeparts.io.models`.
+Lengths are metres, angles radians. Files: :mod:`edgeparts.io.model_files`.
 """
 
 from __future__ import annotations

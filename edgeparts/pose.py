@@ -31,7 +31,7 @@ from edgeparts import geometry, ppf
 from edgeparts.density import OrientedPointDensity
 from edgeparts.errors import InputError
 from edgeparts.kernels import Symmetry
-from edgeparts.scenes import visible_points
+from edgeparts.visibility import visible_points
 
 __all__ = [
     "AlignmentOptions",
@@ -565,7 +565,7 @@ def _explained(
     that accounts for what was seen (the paper's q cannot tell a partly seen mug from its
     upside-down twin). With a ``viewpoint`` (camera position, scene frame) and directed
     normals, the model term only counts the model points that camera would see under the
-    pose (facing it and not hidden, by a z-buffer: :func:`edgeparts.scenes.visible_points`).
+    pose (facing it and not hidden, by a z-buffer: :func:`edgeparts.visibility.visible_points`).
     """
     cos_max = math.cos(math.radians(45.0))
     camera = None

@@ -3,7 +3,7 @@
 The foundation: a mug's surface density and grasp density, their normalisation, sampling,
 Bhattacharyya coefficients under known perturbations, evaluation speed, and the file
 formats. Then part learning (Sec. IV): a library of objects with different bodies and one
-shared handle (:mod:`edgeparts.testbed`), candidate parts ranked by generality, and grasps
+shared handle (:mod:`edgeparts.datasets.testbed`), candidate parts ranked by generality, and grasps
 transferred to a held-out cone with the same handle, scored by how many land near it. Then
 the paper's simulated experiment (Sec. V-A) at a reduced scale: PyBullet grasps on three
 generated objects, parts learned without each, transferred grasps executed and scored.
@@ -28,11 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from edgeparts import geometry, io, testbed
+from edgeparts import geometry, io
+from edgeparts.datasets import testbed
+from edgeparts.datasets.solids import perturb, sample_mug, surface_grasps
 from edgeparts.density import OrientedPointDensity, PoseDensity, bhattacharyya
 from edgeparts.models import ObjectModel
 from edgeparts.parts import rank_parts, transfer
-from edgeparts.synthetic import perturb, sample_mug, surface_grasps
 
 __all__ = ["DemoReport", "check_sample_data", "run_demo", "sample_data_dir"]
 
@@ -62,7 +63,7 @@ _NEAR_HANDLE = 0.03  # metres from the handle's surface that count as "on the ha
 def handle_distance(positions: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """Distance (m) from each position (n, 3) to the surface of a testbed handle at ``centre``.
 
-    The handle is the half torus of :mod:`edgeparts.testbed`: centre line of radius
+    The handle is the half torus of :mod:`edgeparts.datasets.testbed`: centre line of radius
     ``HANDLE_MAJOR`` in the x-z plane on the +x side of ``centre``, tube ``HANDLE_MINOR``.
     Negative inside the tube.
     """
@@ -348,7 +349,7 @@ def _demo_bags(output: Path, sample_data: Path, seed: int, report: DemoReport) -
 
     check_sample_data(sample_data)  # checked in run_demo already; the files may have gone
     output.mkdir(parents=True, exist_ok=True)
-    from edgeparts.pipelines.ingest.replay import replay_ingest
+    from edgeparts.pipelines.ingest.rerun_replay import replay_ingest
     from edgeparts.pipelines.real_robot import run_real_robot
 
     models = {}
@@ -443,7 +444,7 @@ def _demo_stereo(output: Path, seed: int, report: DemoReport) -> None:
     import cv2
 
     from edgeparts.calibration import Checkerboard
-    from edgeparts.calibration.synthetic import random_board_poses, render_board
+    from edgeparts.calibration.board_render import random_board_poses, render_board
     from edgeparts.camera import CameraInfo, StereoRig, read_camera_info
     from edgeparts.edges import draw_matches, edge_density, stereo_edges, write_edges_ply
     from edgeparts.io.files import write_bytes_atomic

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from edgeparts.calibration import Checkerboard, canonical_corner_order, detect_corners
+from edgeparts.calibration.board_render import render_board
 from edgeparts.calibration.boards import Detector, refine_corners, to_gray
-from edgeparts.calibration.synthetic import render_board
 from edgeparts.camera import CameraInfo
 from edgeparts.errors import InputError
 

@@ -22,7 +22,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from edgeparts import geometry, io, testbed
+from edgeparts import geometry, io
+from edgeparts.datasets import testbed
 from edgeparts.density import OrientedPointDensity, PoseDensity
 from edgeparts.errors import InputError
 from edgeparts.models import ObjectLibrary, ObjectModel, model_digest

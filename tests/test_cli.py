@@ -115,8 +115,8 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys):
 
 
 def _info_model(name: str, seed: int, *, grasps: bool = True):
+    from edgeparts.datasets.solids import sample_mug, surface_grasps
     from edgeparts.models import ObjectModel
-    from edgeparts.synthetic import sample_mug, surface_grasps
 
     rng = np.random.default_rng(seed)
     p, n = sample_mug(200, rng)

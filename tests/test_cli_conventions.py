@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edgeparts import io, testbed
+from edgeparts import io
+from edgeparts.datasets import testbed
 from edgeparts.density import OrientedPointDensity
 from edgeparts.errors import InputError
 from edgeparts.pipelines.cli import COMMANDS, main

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edgeparts import io, testbed
+from edgeparts import io
+from edgeparts.datasets import testbed
 from edgeparts.io import GRASPS_SCHEMA, GRASPS_VERSION
 from edgeparts.models import ObjectModel
 from edgeparts.pipelines.cli import main

@@ -22,7 +22,8 @@ import distributed  # a required dependency (dask[distributed])
 import numpy as np
 import pytest
 
-from edgeparts import io, testbed
+from edgeparts import io
+from edgeparts.datasets import testbed
 from edgeparts.errors import InputError
 from edgeparts.parallel import check_scheduler
 from edgeparts.parts import rank_parts

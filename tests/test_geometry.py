@@ -482,3 +482,36 @@ def test_se3_functions_reject_bad_input():
         g.se3_log(np.zeros((4, 4)))
     with pytest.raises(InputError, match="shape"):
         g.se3_adjoint(np.eye(3))
+
+
+# --------------------------------------------------------------------------- check_transform
+
+
+def test_check_transform_returns_one_float64_matrix():
+    T = g.transform_from_pq(
+        np.array([[0.1, 0.2, 0.3]]), g.random_quaternions(1, np.random.default_rng(0))
+    )[0]
+    out = g.check_transform(T.astype(np.float32), "cam2world", atol=1e-5)
+    assert out.shape == (4, 4)
+    assert out.dtype == np.float64
+    np.testing.assert_allclose(out, T, atol=1e-6)
+    assert (
+        g.check_transform([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]).dtype
+        == np.float64
+    )
+
+
+@pytest.mark.parametrize(
+    ("value", "match"),
+    [
+        (np.eye(4)[None], r"cam2world with shape \(4, 4\), got \(1, 4, 4\)"),
+        (np.eye(3), r"cam2world with shape \(4, 4\), got \(3, 3\)"),
+        ("eye", "cam2world to be a numeric array"),
+        (np.full((4, 4), np.nan), "cam2world to be finite"),
+        (np.diag([1.0, 1.0, 1.0, 2.0]), r"bottom row \(0, 0, 0, 1\)"),
+        (np.diag([1.0, 1.0, -1.0, 1.0]), "cam2world"),
+    ],
+)
+def test_check_transform_names_the_input_on_bad_values(value, match):
+    with pytest.raises(InputError, match=match):
+        g.check_transform(value, "cam2world")

@@ -1,4 +1,4 @@
-"""Tests of edgeparts.pipelines.ingest.replay and `edgeparts ingest --rrd`, read back with
+"""Tests of edgeparts.pipelines.ingest.rerun_replay and `edgeparts ingest --rrd`, read back with
 rerun.chunk.RrdReader, on a small simulated exploration."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from edgeparts.bags import open_recording
 from edgeparts.errors import InputError
 from edgeparts.pipelines.cli import main
 from edgeparts.pipelines.ingest import ingest
-from edgeparts.pipelines.ingest.replay import (
+from edgeparts.pipelines.ingest.rerun_replay import (
     EDGE_COLOUR,
     NAIVE_COLOUR,
     OCCLUDING_COLOUR,

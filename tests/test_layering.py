@@ -92,7 +92,7 @@ def test_package_dirs_map_to_the_namespace():
 
 
 # The core's module families are packages whose __init__ is the API (STYLE.md, "Packages").
-CORE_PACKAGES = ("bags", "camera", "edges", "io", "viz")
+CORE_PACKAGES = ("bags", "camera", "datasets", "edges", "io", "viz")
 
 
 def test_core_families_are_packages():
@@ -131,6 +131,38 @@ def test_no_private_family_siblings(package):
     assert offenders == []
 
 
+# Module names say what they hold, once: outside the role names that every package of a
+# family may have (its settings, report, run, pipeline) and the command modules (named after
+# their sub-command, ``pipelines/commands/ingest.py`` is ``edgeparts ingest``), no two
+# modules of the toolkit share a file name, so ``refine``, ``scenes`` or ``synthetic`` name
+# one thing. Benchmarks are named after what they measure and are not part of the package.
+ROLE_NAMES = {"__init__", "__main__", "settings", "report", "run", "pipeline"}
+
+
+def _module_stems() -> dict[str, list[str]]:
+    stems: dict[str, list[str]] = {}
+    for folder in ("edgeparts", "calibration", "sim", "pipelines"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            if rel.startswith("pipelines/commands/") or path.stem in ROLE_NAMES:
+                continue
+            stems.setdefault(path.stem, []).append(rel)
+    return stems
+
+
+def test_module_names_are_unique():
+    repeated = {stem: paths for stem, paths in _module_stems().items() if len(paths) > 1}
+    assert repeated == {}
+
+
+def test_test_data_generators_live_in_datasets():
+    core = ROOT / "edgeparts"
+    for name in ("solids", "observations", "testbed"):
+        assert (core / "datasets" / f"{name}.py").is_file()
+    for old in ("synthetic", "scenes", "testbed"):
+        assert not (core / f"{old}.py").exists(), f"edgeparts/{old}.py is back"
+
+
 def test_packages_are_found():
     assert {"edgeparts", "sim/recorder", "pipelines/ingest", "pipelines/commands"} <= set(
         PACKAGE_DIRS
@@ -148,10 +180,10 @@ def test_outer_families_are_packages(package):
 
 
 def test_ingest_replay_is_an_alias_of_ingest_replay_module():
-    import edgeparts.pipelines.ingest.replay
+    import edgeparts.pipelines.ingest.rerun_replay
     import edgeparts.pipelines.ingest_replay
 
-    alias, module = edgeparts.pipelines.ingest_replay, edgeparts.pipelines.ingest.replay
+    alias, module = edgeparts.pipelines.ingest_replay, edgeparts.pipelines.ingest.rerun_replay
     assert alias.__all__ == module.__all__
     for name in alias.__all__:
         assert getattr(alias, name) is getattr(module, name)

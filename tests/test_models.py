@@ -1,4 +1,4 @@
-"""Tests of edgeparts.models and edgeparts.io.models: value objects, bounding spheres, files."""
+"""edgeparts.models and edgeparts.io.model_files: value objects, bounding spheres, files."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from edgeparts import io
+from edgeparts.datasets.solids import sample_bracket, sample_mug, surface_grasps
 from edgeparts.density import BhattacharyyaEstimate, OrientedPointDensity, PoseDensity
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.models import (
@@ -20,7 +21,6 @@ from edgeparts.models import (
     RankedPart,
     bounding_sphere,
 )
-from edgeparts.synthetic import sample_bracket, sample_mug, surface_grasps
 
 # ---------------------------------------------------------------------------------------
 # Fixtures, built in code

@@ -7,7 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from edgeparts import geometry, testbed
+from edgeparts import geometry
+from edgeparts.datasets import testbed
+from edgeparts.datasets.solids import surface_grasps
 from edgeparts.density import OrientedPointDensity, PoseDensity, bhattacharyya
 from edgeparts.errors import InputError
 from edgeparts.models import ObjectLibrary, ObjectModel
@@ -24,13 +26,12 @@ from edgeparts.parts import (
     transferred_grasp_density,
 )
 from edgeparts.pose import align
-from edgeparts.synthetic import surface_grasps
 
 VISUAL = (0.003, 0.25)
 
 
 def handle_point(body: str) -> np.ndarray:
-    """Where grasps on the handle of ``body`` are centred (see edgeparts.testbed)."""
+    """Where grasps on the handle of ``body`` are centred (see edgeparts.datasets.testbed)."""
     reach = testbed.HANDLE_MAJOR + testbed.HANDLE_MINOR + 0.02
     return testbed.handle_centre(body) + np.array([reach, 0.0, 0.0])
 

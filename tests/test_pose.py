@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from edgeparts import geometry, ppf
+from edgeparts.datasets.solids import perturb, sample_bracket, sample_mug
 from edgeparts.density import OrientedPointDensity
 from edgeparts.errors import InputError
 from edgeparts.pose import AlignmentOptions, PoseScorer, align, powered_pose_samples
-from edgeparts.synthetic import perturb, sample_bracket, sample_mug
 
 
 def random_pose(rng):
@@ -201,7 +201,7 @@ def test_bad_input():
 def test_a_partial_view_with_its_viewpoint_recovers_the_mug():
     # A mug seen from one camera (handle visible): q alone prefers upside-down fits of the
     # visible half; with the camera position the search judges what the camera would see.
-    from edgeparts.scenes import make_scene, sample_object
+    from edgeparts.datasets.observations import make_scene, sample_object
 
     seeds = np.random.SeedSequence([0, 0, 1, 0]).spawn(3)
     model_rng, scene_rng, align_rng = (np.random.default_rng(s) for s in seeds)

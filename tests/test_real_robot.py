@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from matplotlib.collections import PathCollection
 
-from edgeparts import io, testbed
+from edgeparts import io
+from edgeparts.datasets import testbed
 from edgeparts.errors import InputError
 from edgeparts.models import ObjectLibrary, ObjectModel, bounding_sphere
 from edgeparts.parts import Rejection, TransferSettings, cut_part, part_generality

@@ -9,7 +9,8 @@ import pytest
 from rrd_reading import _no_home_files as _no_home_files
 from rrd_reading import cells, read_rrd
 
-from edgeparts import io, testbed
+from edgeparts import io
+from edgeparts.datasets import testbed
 from edgeparts.errors import InputError
 from edgeparts.parts import rank_parts
 from edgeparts.pipelines.cli import main

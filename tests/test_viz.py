@@ -7,7 +7,8 @@ import pytest
 from rrd_reading import _no_home_files as _no_home_files
 from rrd_reading import blueprint_views, cells, read_rrd
 
-from edgeparts import geometry, testbed, viz
+from edgeparts import geometry, viz
+from edgeparts.datasets import testbed
 from edgeparts.density import PoseDensity
 from edgeparts.errors import InputError
 from edgeparts.parts import cut_part, rank_parts, transfer, transferred_grasp_density
@@ -44,7 +45,7 @@ def test_recording_root_id_and_no_wall_clock(tmp_path):
     from rerun.chunk import RrdReader
 
     path = tmp_path / "a.rrd"
-    with viz.open_recording(path, key={"seed": 3}, name="test") as stream:
+    with viz.open_rrd(path, key={"seed": 3}, name="test") as stream:
         stream.set_time("part", sequence=2)
         viz.log_scalar(stream, "plots/x", 1.5)
     rows = read_rrd(path)
@@ -71,7 +72,7 @@ def test_failed_recording_leaves_nothing(tmp_path):
     path.parent.mkdir()
 
     def fail() -> None:
-        with viz.open_recording(path) as stream:
+        with viz.open_rrd(path) as stream:
             viz.log_scalar(stream, "plots/x", 1.0)
             raise RuntimeError("boom")
 
@@ -80,7 +81,7 @@ def test_failed_recording_leaves_nothing(tmp_path):
     assert list(path.parent.iterdir()) == []
     with (
         pytest.raises(InputError, match="does not exist"),
-        viz.open_recording(tmp_path / "missing" / "c.rrd"),
+        viz.open_rrd(tmp_path / "missing" / "c.rrd"),
     ):
         pass
 
@@ -94,7 +95,7 @@ def test_oriented_points_round_trip_and_directions(tmp_path):
     d = geometry.random_directions(7, rng)
     w = np.arange(1.0, 8.0)
     path = tmp_path / "p.rrd"
-    with viz.open_recording(path) as stream:
+    with viz.open_rrd(path) as stream:
         viz.log_oriented_points(stream, "world/normals", p, d, w, length=0.01)
         viz.log_oriented_points(stream, "world/edges", p, d, axial=True, length=0.02)
     rows = read_rrd(path)
@@ -113,7 +114,7 @@ def test_oriented_points_round_trip_and_directions(tmp_path):
     np.testing.assert_allclose(mid, p, atol=1e-6)
     with (
         pytest.raises(InputError, match="as many directions"),
-        viz.open_recording(tmp_path / "x.rrd") as stream,
+        viz.open_rrd(tmp_path / "x.rrd") as stream,
     ):
         viz.log_oriented_points(stream, "world/x", p, d[:3])
 
@@ -164,7 +165,7 @@ def test_log_grasps_counts_colours_and_selection(tmp_path):
     weights = np.arange(n, dtype=float)
     density = PoseDensity(0.005, 0.3).fit(pos, quat, weights + 1.0)
     path = tmp_path / "g.rrd"
-    with viz.open_recording(path) as stream:
+    with viz.open_rrd(path) as stream:
         assert viz.log_grasps(stream, "world/ok", poses, success=success) == n
         assert viz.log_grasps(stream, "world/top", poses, weights=weights, max_grasps=4) == 4
         assert viz.log_grasps(stream, "world/density", density) == n
@@ -180,7 +181,7 @@ def test_log_grasps_counts_colours_and_selection(tmp_path):
     np.testing.assert_allclose(palms, pos, atol=1e-6)
     with (
         pytest.raises(InputError, match="success of shape"),
-        viz.open_recording(tmp_path / "y.rrd") as stream,
+        viz.open_rrd(tmp_path / "y.rrd") as stream,
     ):
         viz.log_grasps(stream, "world/bad", poses, success=success[:3])
 
@@ -190,7 +191,7 @@ def test_log_object_model_and_part(tmp_path, learned):
     model = library[0]
     part = dictionary[0].part
     path = tmp_path / "m.rrd"
-    with viz.open_recording(path) as stream:
+    with viz.open_rrd(path) as stream:
         viz.log_object_model(stream, "world/model", model)
         viz.log_part(stream, "world/part", part)
     rows = read_rrd(path)
@@ -207,7 +208,7 @@ def test_log_object_model_and_part(tmp_path, learned):
     np.testing.assert_allclose(half[0], [part.radius] * 3, rtol=1e-6)
     with (
         pytest.raises(InputError, match="Expected a Part"),
-        viz.open_recording(tmp_path / "z.rrd") as stream,
+        viz.open_rrd(tmp_path / "z.rrd") as stream,
     ):
         viz.log_part(stream, "world/bad", model)  # type: ignore[arg-type]
 
@@ -242,7 +243,7 @@ def test_log_alignment_replays_the_search(tmp_path, learned):
     result = align(part.visual, obj.visual, rng=np.random.default_rng(5), trace=trace)
     h = transferred_grasp_density(part, obj.visual, rng=np.random.default_rng(5))
     path = tmp_path / "al.rrd"
-    with viz.open_recording(path) as stream:
+    with viz.open_rrd(path) as stream:
         viz.log_alignment(stream, "world/al", part, obj.visual, trace, result, h, obj, f=0.25)
     rows = read_rrd(path)
     assert "search_step" in timelines(rows)
@@ -300,7 +301,7 @@ def test_part_alignments_and_transfer(tmp_path, learned):
     obj = library[2]
     path = tmp_path / "t.rrd"
     got = transfer(dictionary, obj.visual, n_grasps=40, rng=np.random.default_rng(0))
-    with viz.open_recording(path) as stream:
+    with viz.open_rrd(path) as stream:
         f = viz.log_part_alignments(stream, dictionary, obj, seed=1, n_samples=300)
         viz.log_transfer(stream, obj.visual, got, dictionary=dictionary)
     rows = read_rrd(path)
@@ -326,7 +327,7 @@ def test_experiment_fold_success_colours(tmp_path, learned):
     )
     success = rng.random(10) < 0.4
     path = tmp_path / "e.rrd"
-    with viz.open_recording(path) as stream:
+    with viz.open_rrd(path) as stream:
         viz.log_experiment_fold(stream, 0, library[1], dictionary[0], poses, success)
         viz.log_experiment_fold(stream, 1, library[2], None, poses[:4], success[:4])
     rows = read_rrd(path)
@@ -338,7 +339,7 @@ def test_experiment_fold_success_colours(tmp_path, learned):
     assert f"/world/folds/{library[1].name}/part/visual" in entities(rows)
     with (
         pytest.raises(InputError, match="one success flag"),
-        viz.open_recording(tmp_path / "f.rrd") as stream,
+        viz.open_rrd(tmp_path / "f.rrd") as stream,
     ):
         viz.log_experiment_fold(stream, 0, library[1], None, poses, success[:3])
 
@@ -351,7 +352,7 @@ def test_experiment_fold_draws_the_part_at_each_alignment(tmp_path, learned):
         rng.normal(scale=0.05, size=(2, 3)), geometry.random_quaternions(2, rng)
     )
     path = tmp_path / "a.rrd"
-    with viz.open_recording(path) as stream:
+    with viz.open_rrd(path) as stream:
         viz.log_experiment_fold(
             stream, 0, library[1], dictionary[0], modes[:0], [], alignments=modes
         )
@@ -361,7 +362,7 @@ def test_experiment_fold_draws_the_part_at_each_alignment(tmp_path, learned):
         (points,) = cells(rows, f"{base}/mode_{j}", "Points3D:positions")
         moved = part.visual.positions_ @ pose[:3, :3].T + pose[:3, 3]
         np.testing.assert_allclose(np.array(points), moved, atol=1e-6)  # float32 in rerun
-    with viz.open_recording(tmp_path / "b.rrd") as stream:
+    with viz.open_rrd(tmp_path / "b.rrd") as stream:
         with pytest.raises(InputError, match="without a part"):
             viz.log_experiment_fold(stream, 0, library[1], None, modes[:0], [], alignments=modes)
         with pytest.raises(InputError, match=r"shape \(m, 4, 4\)"):
@@ -414,18 +415,25 @@ def test_encoded_image_errors(image, kwargs, match):
 
 
 def test_default_blueprint_layouts(tmp_path):
-    with viz.open_recording(
+    with viz.open_rrd(
         tmp_path / "a.rrd", blueprint=viz.default_blueprint(images=["world/cam/image"])
     ) as stream:
         viz.log_scalar(stream, "plots/x", 1.0)
     assert sorted(blueprint_views(tmp_path / "a.rrd")) == [
         ("2D", "world/cam/image"), ("3D", "world"), ("TextLog", "log"), ("TimeSeries", "plots"),
     ]  # fmt: skip
-    with viz.open_recording(
-        tmp_path / "b.rrd", blueprint=viz.default_blueprint(plots=None, logs=None)
-    ):
+    with viz.open_rrd(tmp_path / "b.rrd", blueprint=viz.default_blueprint(plots=None, logs=None)):
         pass
     assert blueprint_views(tmp_path / "b.rrd") == [("3D", "world")]
-    with viz.open_recording(tmp_path / "c.rrd"):
+    with viz.open_rrd(tmp_path / "c.rrd"):
         pass
     assert blueprint_views(tmp_path / "c.rrd") == []  # no blueprint: the viewer guesses
+
+
+def test_the_old_name_open_recording_still_opens_an_rrd_with_a_deprecation_warning(tmp_path):
+    with pytest.warns(DeprecationWarning, match="open_rrd"):
+        opener = viz.open_recording
+    assert opener is viz.open_rrd
+    assert "open_recording" not in viz.__all__
+    with pytest.raises(AttributeError, match="no attribute 'open_nothing'"):
+        _ = viz.open_nothing

@@ -7,7 +7,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from edgeparts import testbed, viz
+from edgeparts import viz
+from edgeparts.datasets import testbed
 from edgeparts.errors import InputError
 from edgeparts.parts import cut_part
 from edgeparts.sim.stats import RateRow, binomial_interval

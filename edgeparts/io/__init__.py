@@ -3,7 +3,7 @@
 - :mod:`edgeparts.io.files`: atomic writes and the generic versioned ``.npz`` container
   (:func:`write_npz_atomic`, :func:`read_npz`, :func:`check_npz_array`, :func:`read_header`).
 - :mod:`edgeparts.io.densities`: :func:`save_density` and :func:`load_density`, built on it.
-- :mod:`edgeparts.io.models`: object models, libraries and part dictionaries
+- :mod:`edgeparts.io.model_files`: object models, libraries and part dictionaries
   (:func:`save_model`, :func:`load_model`, :func:`save_library`, :func:`load_library`,
   :func:`load_models`, :func:`save_dictionary`, :func:`load_dictionary`).
 - :mod:`edgeparts.io.nuklei`: Nuklei TXT and XML import and export, in metres or millimetres.
@@ -36,7 +36,7 @@ from edgeparts.io.meshes import (
     read_urdf_mesh,
     resolve_package_uri,
 )
-from edgeparts.io.models import (
+from edgeparts.io.model_files import (
     DICTIONARY_SCHEMA,
     DICTIONARY_VERSION,
     LIBRARY_SCHEMA,

@@ -7,7 +7,7 @@ message that names the file and what is wrong.
 
 :func:`arrays_from_density` and :func:`density_from_arrays` turn a density into a header
 entry plus prefixed arrays and back; files that hold several densities (the object models,
-libraries and part dictionaries of :mod:`edgeparts.io.models`) are built on them.
+libraries and part dictionaries of :mod:`edgeparts.io.model_files`) are built on them.
 """
 
 from __future__ import annotations
@@ -162,7 +162,7 @@ def arrays_from_density(
     """The header entry and the arrays that store a fitted density in an edgeparts file.
 
     The building block of :func:`save_density` and of the model files of
-    :mod:`edgeparts.io.models`, which keep several densities in one file under array-name
+    :mod:`edgeparts.io.model_files`, which keep several densities in one file under array-name
     prefixes; :func:`density_from_arrays` reverses it.
 
     Parameters

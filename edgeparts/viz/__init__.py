@@ -2,7 +2,7 @@
 
 Rerun (``.rrd`` files, opened with the ``rerun`` viewer):
 
-- :func:`open_recording` a reproducible recording written atomically to a file (recording
+- :func:`open_rrd` a reproducible recording written atomically to a file (recording
   id from a key, no wall-clock timeline, ``world`` RIGHT_HAND_Z_UP, an optional default
   blueprint from :func:`default_blueprint`); :func:`recording_id`; :func:`encoded_image`
   (JPEG / PNG images for replays), :func:`clear_entities`.
@@ -27,6 +27,9 @@ imported only when a function needs them.
 """
 
 from __future__ import annotations
+
+import warnings
+from typing import Any
 
 # The modules: recording (rerun primitives) <- replay; figures (matplotlib); this package's
 # __init__ is the API.
@@ -55,7 +58,7 @@ from edgeparts.viz.recording import (
     log_part,
     log_scalar,
     log_transform,
-    open_recording,
+    open_rrd,
     recording_id,
 )
 from edgeparts.viz.replay import (
@@ -91,7 +94,7 @@ __all__ = [
     "log_scalar",
     "log_transfer",
     "log_transform",
-    "open_recording",
+    "open_rrd",
     "plot_generality_vs_size",
     "plot_part_panels",
     "plot_table3",
@@ -101,3 +104,18 @@ __all__ = [
     "table3_rows",
     "wilson_interval",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    # ``open_recording`` was this function's name until 0.1: it also named
+    # :func:`edgeparts.bags.open_recording` (a bag), so the .rrd one is now ``open_rrd``.
+    if name == "open_recording":
+        warnings.warn(
+            "edgeparts.viz.open_recording is now edgeparts.viz.open_rrd "
+            "(edgeparts.bags.open_recording opens a bag)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return open_rrd
+    msg = f"module {__name__!r} has no attribute {name!r}"
+    raise AttributeError(msg)

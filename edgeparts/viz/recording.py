@@ -43,7 +43,7 @@ __all__ = [
     "log_part",
     "log_scalar",
     "log_transform",
-    "open_recording",
+    "open_rrd",
     "recording_id",
     "set_step",
 ]
@@ -97,7 +97,7 @@ def recording_id(key: Any, application_id: str = APPLICATION_ID) -> str:
 
 
 @contextlib.contextmanager
-def open_recording(
+def open_rrd(
     path: str | os.PathLike[str],
     *,
     key: Any = None,
@@ -107,7 +107,7 @@ def open_recording(
 ) -> Iterator[Any]:
     """A reproducible rerun recording written to ``path`` (an ``.rrd`` file), atomically.
 
-    Use as ``with open_recording("run.rrd", key={"seed": 0}) as stream: log_...(stream, ...)``.
+    Use as ``with open_rrd("run.rrd", key={"seed": 0}) as stream: log_...(stream, ...)``.
     The stream saves to a temporary file next to ``path`` (no viewer), with log time and
     log tick disabled and no recording properties; on a clean exit it is flushed, closed
     and renamed to ``path``; on an exception the temporary file is removed and ``path`` is

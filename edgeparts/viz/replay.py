@@ -31,7 +31,7 @@ from edgeparts.viz.recording import (
     log_part,
     log_scalar,
     log_transform,
-    open_recording,
+    open_rrd,
     set_step,
 )
 
@@ -255,9 +255,7 @@ def replay_ranking(
     """
     if key is None:
         key = {"library": list(library.names), "params": dict(dictionary.params)}
-    with open_recording(
-        path, key=key, name="ranking", blueprint=default_blueprint(logs=None)
-    ) as stream:
+    with open_rrd(path, key=key, name="ranking", blueprint=default_blueprint(logs=None)) as stream:
         log_ranking(stream, library, dictionary, report)
     return Path(os.fspath(path))
 

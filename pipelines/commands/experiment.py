@@ -453,7 +453,7 @@ def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
     main = config.main.name
     folds = {f["held_out"]: f for f in stored.get("folds", {}).get(main, [])}
     blueprint = viz.default_blueprint(logs=None)
-    with viz.open_recording(rrd, key=key, name="paper-sim", blueprint=blueprint) as stream:
+    with viz.open_rrd(rrd, key=key, name="paper-sim", blueprint=blueprint) as stream:
         viz.log_library(stream, ObjectLibrary(models))
         x = 0.0
         for i, (name, model) in enumerate(zip(names, models, strict=True)):

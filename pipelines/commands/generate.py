@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from edgeparts import io, testbed
+from edgeparts import io
+from edgeparts.datasets import testbed
 from edgeparts.errors import InputError
 from edgeparts.pipelines.commands.common import (
     Console,

@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
         progress=console.progress_factory("view"),
     )
     if args.rrd is not None:  # before the model, so a failing replay leaves no output
-        from edgeparts.pipelines.ingest.replay import replay_ingest
+        from edgeparts.pipelines.ingest.rerun_replay import replay_ingest
 
         replay_ingest(args.rrd, args.bags, result, config=config, image_format=args.rrd_images)
     try:

@@ -140,7 +140,7 @@ def replay_files(
         "samples": samples,
     }
     blueprint = viz.default_blueprint(logs=None)
-    with viz.open_recording(output, key=key, name="replay", blueprint=blueprint) as stream:
+    with viz.open_rrd(output, key=key, name="replay", blueprint=blueprint) as stream:
         for k, (_, dictionary) in enumerate(kinds["dictionaries"]):
             if target is None:  # refused above
                 break

@@ -133,9 +133,7 @@ def run(args: argparse.Namespace) -> int:
         }
         blueprint = viz.default_blueprint(logs=None)
         try:
-            with viz.open_recording(
-                args.rrd, key=key, name="transfer", blueprint=blueprint
-            ) as stream:
+            with viz.open_rrd(args.rrd, key=key, name="transfer", blueprint=blueprint) as stream:
                 viz.log_transfer(stream, visual, grasps, dictionary=dictionary)
         except BaseException:  # no partial output: the grasps go with their recording
             args.output.unlink(missing_ok=True)

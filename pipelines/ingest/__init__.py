@@ -4,8 +4,8 @@ The package's modules: :mod:`~edgeparts.pipelines.ingest.pipeline` (:func:`inges
 result), :mod:`~edgeparts.pipelines.ingest.settings` (:class:`IngestSettings`),
 :mod:`~edgeparts.pipelines.ingest.report` (:class:`IngestReport`),
 :mod:`~edgeparts.pipelines.ingest.poses` (tf look-ups and robust pose averages) and
-:mod:`~edgeparts.pipelines.ingest.replay` (the rerun replay of an ingest,
-:func:`~edgeparts.pipelines.ingest.replay.replay_ingest`). See
+:mod:`~edgeparts.pipelines.ingest.rerun_replay` (the rerun replay of an ingest,
+:func:`~edgeparts.pipelines.ingest.rerun_replay.replay_ingest`). See
 :mod:`edgeparts.pipelines.ingest.pipeline` for what :func:`ingest` does, step by step.
 """
 

@@ -1,8 +1,9 @@
 """Refine logged grasp poses relative to the object with a gtsam factor graph.
 
 :mod:`~edgeparts.pipelines.refine.graph` holds the graph (its docstring states the model,
-what the data can and cannot tell and the conventions), :mod:`~edgeparts.pipelines.refine.simulate`
-a synthetic exploration under that model. ``se3_exp`` and ``se3_log`` are
+what the data can and cannot tell and the conventions),
+:mod:`~edgeparts.pipelines.refine.synthetic_exploration` a synthetic exploration under that
+model. ``se3_exp`` and ``se3_log`` are
 :func:`edgeparts.geometry.se3_exp` and :func:`edgeparts.geometry.se3_log`, re-exported here.
 """
 
@@ -18,7 +19,7 @@ from edgeparts.pipelines.refine.graph import (
     nees,
     refine_grasps,
 )
-from edgeparts.pipelines.refine.simulate import simulate_observations
+from edgeparts.pipelines.refine.synthetic_exploration import simulate_observations
 
 __all__ = [
     "GraspObservations",

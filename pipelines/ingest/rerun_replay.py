@@ -1,6 +1,6 @@
 """Rerun replays of ``edgeparts ingest``: what the robot saw and did, on the recording's clock.
 
-:func:`replay_ingest` writes an ``.rrd`` file (through :func:`edgeparts.viz.open_recording`:
+:func:`replay_ingest` writes an ``.rrd`` file (through :func:`edgeparts.viz.open_rrd`:
 reproducible, atomic, no wall-clock timeline) of one :class:`IngestResult` over the
 recording it came from:
 
@@ -180,7 +180,7 @@ def replay_ingest(
     name = f"ingest {result.model.name}"
     with (
         open_recording(paths, config) as rec,
-        viz.open_recording(target, key=key, name=name, blueprint=blueprint) as stream,
+        viz.open_rrd(target, key=key, name=name, blueprint=blueprint) as stream,
     ):
         replay = _Replay(stream, rec, result, stamps)
         replay.image = lambda image: viz.encoded_image(image, image_format, quality=jpeg_quality)

@@ -1,4 +1,4 @@
-"""edgeparts.calibration.synthetic: exact rendered boards and poses that keep them in view."""
+"""edgeparts.calibration.board_render: exact rendered boards and poses that keep them in view."""
 
 from __future__ import annotations
 

@@ -1,22 +1,22 @@
 """Synthetic observation scenes for pose-estimation tests and benchmarks.
 
 A *scene* is what a sensor would return when it looks at one of the analytic objects of
-:mod:`edgeparts.synthetic` (the mug or the bracket) under a random, known pose:
+:mod:`edgeparts.datasets.solids` (the mug or the bracket) under a random, known pose:
 
 - ``"full"``: the whole object surface (as if fused from many views);
 - ``"partial"``: the part of the surface one camera sees (:func:`random_camera`,
-  :func:`visible_points`), under a random full rotation;
+  :func:`edgeparts.visibility.visible_points`), under a random full rotation;
 - ``"partial+table"``: the object standing upright on a 300 x 300 mm table top, seen by one
   camera; the visible part of the table is kept as clutter.
 
 Every scene is subsampled to a fixed number of points and receives Gaussian position and
-normal noise (:func:`edgeparts.synthetic.perturb`). The true pose ``object2world`` maps the
+normal noise (:func:`edgeparts.datasets.solids.perturb`). The true pose ``object2world`` maps the
 object frame of :func:`sample_object` onto the scene, so :func:`add_distance` and
 :func:`rotation_error` measure how far an estimate is from the truth.
 
 Visibility is a point z-buffer, which is only as good as the sampling is dense: sample the
 surface densely (50-100k points on the mug, or more precisely several points per pixel
-footprint, see :func:`visible_points`), compute visibility, then subsample.
+footprint, see :func:`edgeparts.visibility.visible_points`), compute visibility, then subsample.
 :func:`make_scene` does exactly this.
 
 Frames follow docs/frames.md: a transform ``a2b`` maps points from frame a to frame b; the
@@ -33,8 +33,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from edgeparts import geometry
+from edgeparts.datasets.solids import perturb, sample_bracket, sample_mug
 from edgeparts.errors import Choice, InputError
-from edgeparts.synthetic import perturb, sample_bracket, sample_mug
+from edgeparts.visibility import PIXEL_SIZE, visible_points
 
 __all__ = [
     "Scene",
@@ -46,7 +47,6 @@ __all__ = [
     "rotation_error",
     "sample_object",
     "sample_table",
-    "visible_points",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -81,17 +81,13 @@ _TABLE_SIZE = 0.300  # metres
 _TRANSLATION_RANGE = 0.300  # metres, per axis, uniform in [-r, r]
 _CAMERA_DISTANCE = 0.600  # metres
 _DEFAULT_ELEVATION = (math.radians(20.0), math.radians(70.0))
-_PIXEL_SIZE = 0.003  # radians: 1.8 mm at 0.6 m
-_DEPTH_TOLERANCE = 0.002  # metres
 _POINTS_PER_PIXEL = 6.0  # dense sampling: expected samples per pixel footprint (fronto-parallel)
 _MIN_HANDLE_FRACTION = 0.03  # of the visible mug points
 _MAX_CAMERA_DRAWS = 1000
-_MAX_SLOPE = math.tan(math.radians(85.0))  # cap of the slope-scaled depth bias
-_MAX_FIELD_OF_VIEW = math.tan(math.radians(80.0))  # |x/z| and |y/z| beyond this: off the image
 
 
 class SceneObject(Choice):
-    """The analytic objects a scene can show (see :mod:`edgeparts.synthetic`)."""
+    """The analytic objects a scene can show (see :mod:`edgeparts.datasets.solids`)."""
 
     MUG = "mug"
     BRACKET = "bracket"
@@ -114,18 +110,6 @@ class SceneSetting(Choice):
 
 
 # --------------------------------------------------------------------------- validation
-
-
-def _check_transform(name: str, a2b: object) -> FloatArray:
-    try:
-        arr = np.asarray(a2b, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        msg = f"Expected {name} to be a numeric (4, 4) array, got {type(a2b).__name__}."
-        raise InputError(msg) from err
-    if arr.shape != (4, 4):
-        msg = f"Expected {name} with shape (4, 4), got {np.shape(arr)}."
-        raise InputError(msg)
-    return geometry.check_transforms(arr[None], name=name)[0]
 
 
 def _translation(t: ArrayLike) -> FloatArray:
@@ -212,116 +196,6 @@ def random_camera(
     return camera2world
 
 
-def visible_points(
-    positions: ArrayLike,
-    normals: ArrayLike,
-    camera2world: ArrayLike,
-    *,
-    pixel_size: float = _PIXEL_SIZE,
-    depth_tolerance: float = _DEPTH_TOLERANCE,
-) -> NDArray[np.bool_]:
-    """Which surface points a camera sees: facing it and not hidden behind other points.
-
-    A point is visible when all three hold:
-
-    1. it is in the image: in front of the camera (z > 0 in the camera frame) and less than
-       80 degrees off the optical axis in x and in y (|x/z|, |y/z| < tan 80 deg);
-    2. back-face culling: its outward normal faces the camera, n . (c - p) > 0 for the
-       camera centre c;
-    3. z-buffer: its depth (camera z) is at most ``bias`` behind the front sample of its
-       pixel, the nearest of *all* the in-image points (facing or not: every point is an
-       occluder) that fall in the same pixel. Pixels are squares of ``pixel_size`` on the
-       normalised image plane (x/z, y/z), i.e. ``pixel_size`` radians wide at the optical
-       centre. The bias is slope-scaled, as in shadow mapping:
-       ``bias = depth_tolerance + sqrt(2) * depth * pixel_size * tan(theta)``, where theta
-       is the smaller of the incidence angles (between the normal and the line of sight) of
-       the point and of the front sample, capped at 85 degrees (a back-facing front sample
-       counts as 85 degrees). A surface seen at a grazing angle spans that much depth within
-       one pixel, so it is not culled by its own samples, while a steep surface behind a
-       thin wall (the mug's inner bottom behind its 3 mm wall) stays hidden.
-
-    This handles self-occlusion (a mug's inner wall behind its outer wall, the handle in
-    front of the body) and occlusion between objects, provided the sampling is dense. An
-    occluder hides what lies behind it only in pixels where it has a sample, so the expected
-    number of samples per pixel footprint, ``density * (depth * pixel_size)^2`` (``density``
-    in points per m^2 of surface), should be at least about 3 to 5: sample densely (50-100k
-    points on the mug, 20-50k on the bracket, seen from 0.6 m with the default pixel),
-    compute visibility, then subsample the visible points. Compared with exact ray casting
-    on the mug from random cameras at 0.6 m, about 0.5% of the points are wrongly seen
-    through holes with 50k points (0.1% with 100k, 5% with 20k), and 1.5-2.5% of the truly
-    visible points are wrongly hidden: those within about one pixel footprint of an
-    occluding silhouette or an edge, and those seen at more than 85 degrees incidence.
-
-    Parameters
-    ----------
-    positions : array_like of shape (n, 3), metres, world frame
-    normals : array_like of shape (n, 3)
-        Outward unit normals, world frame.
-    camera2world : array_like of shape (4, 4)
-        Camera pose, OpenCV optical frame (z forward, x right, y down).
-    pixel_size : float, radians
-        Angular size of a z-buffer pixel, > 0 (default 0.003: 1.8 mm at 0.6 m).
-    depth_tolerance : float, metres
-        The constant part of the depth bias, >= 0 (default 2 mm): keep it below the gap
-        between surfaces that should occlude each other.
-
-    Returns
-    -------
-    ndarray of shape (n,), bool
-
-    Raises
-    ------
-    InputError
-        On bad shapes, non-finite values, non-unit normals, a non-rigid ``camera2world`` or
-        bad ``pixel_size`` / ``depth_tolerance``.
-    """
-    p = geometry.check_positions(positions, name="positions")
-    nrm = geometry.check_directions(normals, name="normals")
-    if len(nrm) != len(p):
-        msg = f"Expected as many normals as positions, got {len(nrm)} and {len(p)}."
-        raise InputError(msg)
-    cam2world = _check_transform("camera2world", camera2world)
-    pixel = geometry.check_scalar("pixel_size", pixel_size, "radians")
-    tolerance = geometry.check_scalar("depth_tolerance", depth_tolerance, "metres", allow_zero=True)
-
-    rotation, centre = cam2world[:3, :3], cam2world[:3, 3]
-    pc = (p - centre) @ rotation  # world -> camera: R^T (p - c), row-wise
-    nc = nrm @ rotation
-    z = pc[:, 2]
-    in_front = z > 1e-9
-    safe_z = np.where(in_front, z, 1.0)
-    u, v = pc[:, 0] / safe_z, pc[:, 1] / safe_z
-    in_image = in_front & (np.abs(u) < _MAX_FIELD_OF_VIEW) & (np.abs(v) < _MAX_FIELD_OF_VIEW)
-    facing = np.einsum("ij,ij->i", nc, pc) < 0.0
-
-    visible = np.zeros(len(p), dtype=bool)
-    idx = np.flatnonzero(in_image)
-    if idx.size == 0:
-        return visible
-    half = math.ceil(_MAX_FIELD_OF_VIEW / pixel) + 1
-    col = np.floor(u[idx] / pixel).astype(np.int64) + half
-    row = np.floor(v[idx] / pixel).astype(np.int64) + half
-    _, which = np.unique(row * (2 * half + 1) + col, return_inverse=True)
-    depth = z[idx]
-    # The front sample of each pixel: sort by (pixel, depth), take each run's first.
-    order = np.lexsort((depth, which))
-    starts = order[np.r_[0, np.flatnonzero(np.diff(which[order])) + 1]]
-    front = np.empty(int(which.max()) + 1, dtype=np.int64)
-    front[which[starts]] = starts
-    front_of = front[which]
-    # Slope-scaled depth bias: inside one pixel a surface seen at incidence theta spans up
-    # to sqrt(2) * depth * pixel_size * tan(theta) of depth. The smaller of the two slopes
-    # (the point's and its pixel's front sample's) is used, so that a steep surface behind
-    # a thin wall stays hidden; back-facing samples count as the steepest.
-    distance = np.linalg.norm(pc[idx], axis=1)
-    cos_incidence = np.clip(-np.einsum("ij,ij->i", nc[idx], pc[idx]) / distance, 1e-12, 1.0)
-    slope = np.minimum(np.sqrt(1.0 - cos_incidence**2) / cos_incidence, _MAX_SLOPE)
-    slope = np.minimum(slope, slope[front_of])
-    bias = tolerance + math.sqrt(2.0) * pixel * depth * slope
-    visible[idx] = facing[idx] & (depth <= depth[front_of] + bias)
-    return visible
-
-
 # --------------------------------------------------------------------------- sampling
 
 
@@ -374,8 +248,8 @@ def sample_object(
 ) -> tuple[FloatArray, FloatArray]:
     """Points uniform by area on ``"mug"`` or ``"bracket"``, object frame, outward normals.
 
-    The mug is :func:`edgeparts.synthetic.sample_mug` with its default geometry (standing on
-    z = 0); the bracket is :func:`edgeparts.synthetic.sample_bracket` (box bottom at
+    The mug is :func:`edgeparts.datasets.solids.sample_mug` with its default geometry (standing on
+    z = 0); the bracket is :func:`edgeparts.datasets.solids.sample_bracket` (box bottom at
     z = -0.015 m). Use it for the model that is aligned to a :class:`Scene`.
 
     Returns
@@ -471,7 +345,7 @@ def make_scene(
     1. Sample the object surface (object frame, :func:`sample_object`): ``n_points`` points
        for ``"full"``; for the partial settings a dense sample with about 6 points per
        pixel footprint at 0.6 m (about 115k on the mug, 45k on the bracket; more if
-       ``n_points`` needs it) for :func:`visible_points`.
+       ``n_points`` needs it) for :func:`edgeparts.visibility.visible_points`.
     2. Draw the true pose ``object2world``: a uniform random rotation for ``"full"`` and
        ``"partial"``; for ``"partial+table"`` the object stands upright on the table top
        (its lowest point at the table's z), rotated by a uniform yaw about z. Then a
@@ -484,7 +358,7 @@ def make_scene(
        at the object's areal density; the object occludes the table.
     4. Subsample to ``n_points`` without replacement; with a table, object and table points
        in proportion to their visible areas (their visible dense counts).
-    5. Add noise with :func:`edgeparts.synthetic.perturb`: Gaussian ``position_noise`` per
+    5. Add noise with :func:`edgeparts.datasets.solids.perturb`: Gaussian ``position_noise`` per
        axis and ``angle_noise`` normal rotation.
 
     Parameters
@@ -527,7 +401,7 @@ def make_scene(
         return Scene(p, n, object2world, None, n_points, 0, name, mode)
 
     # Dense enough for the z-buffer, and for the requested number of visible points.
-    footprint = _CAMERA_DISTANCE * _PIXEL_SIZE
+    footprint = _CAMERA_DISTANCE * PIXEL_SIZE
     density = max(_POINTS_PER_PIXEL / footprint**2, 10.0 * n_points / _object_area(name))
     with_table = mode is SceneSetting.PARTIAL_TABLE
     while True:
@@ -605,8 +479,8 @@ def add_distance(
     if len(p) == 0:
         msg = "Expected at least one model point, got 0."
         raise InputError(msg)
-    est = _check_transform("estimated_object2world", estimated_object2world)
-    true = _check_transform("true_object2world", true_object2world)
+    est = geometry.check_transform(estimated_object2world, "estimated_object2world")
+    true = geometry.check_transform(true_object2world, "true_object2world")
     delta = p @ (est[:3, :3] - true[:3, :3]).T + (est[:3, 3] - true[:3, 3])
     return float(np.linalg.norm(delta, axis=1).mean())
 
@@ -628,8 +502,8 @@ def rotation_error(estimated: ArrayLike, true: ArrayLike) -> float:
     InputError
         On bad shapes, non-finite values or non-rigid transforms.
     """
-    est = _check_transform("estimated", estimated)
-    ref = _check_transform("true", true)
+    est = geometry.check_transform(estimated, "estimated")
+    ref = geometry.check_transform(true, "true")
     delta = est[:3, :3].T @ ref[:3, :3]
     cosine = (np.trace(delta) - 1.0) / 2.0
     sine = np.linalg.norm(delta - delta.T) / (2.0 * math.sqrt(2.0))  # |axis| sin(angle)

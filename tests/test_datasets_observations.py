@@ -1,4 +1,4 @@
-"""Tests of edgeparts.scenes: cameras, visibility, tables, scenes and pose metrics.
+"""Tests of edgeparts.datasets.observations: cameras, visibility, tables, scenes and pose metrics.
 
 Visibility is checked against references written here independently of the z-buffer: a
 slow per-point loop of the same z-buffer rule, analytic visibility of a sphere and of two
@@ -17,8 +17,7 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from edgeparts.errors import InputError
-from edgeparts.scenes import (
+from edgeparts.datasets.observations import (
     Scene,
     SceneObject,
     SceneSetting,
@@ -28,8 +27,9 @@ from edgeparts.scenes import (
     rotation_error,
     sample_object,
     sample_table,
-    visible_points,
 )
+from edgeparts.errors import InputError
+from edgeparts.visibility import visible_points
 
 RO, RI, H, B, RMAJ, RMIN = 0.040, 0.037, 0.100, 0.003, 0.025, 0.006
 PIXEL, TOLERANCE = 0.003, 0.002  # the defaults of visible_points

@@ -1,4 +1,4 @@
-"""Tests of edgeparts.synthetic: analytic objects, surface grasps and noise.
+"""Tests of edgeparts.datasets.solids: analytic objects, surface grasps and noise.
 
 The surfaces are checked against an independent description of each patch written here
 (plane / cylinder / torus equations plus bounds), not against the sampler's own code.
@@ -15,14 +15,14 @@ from scipy import stats
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from edgeparts.errors import InputError
-from edgeparts.synthetic import (
+from edgeparts.datasets.solids import (
     perturb,
     perturb_poses,
     sample_bracket,
     sample_mug,
     surface_grasps,
 )
+from edgeparts.errors import InputError
 
 TOL = 1e-9  # metres: points must lie on their patch to rounding error
 

@@ -14,10 +14,10 @@ import math
 import numpy as np
 
 from edgeparts import geometry
+from edgeparts.datasets.solids import surface_grasps
 from edgeparts.density import OrientedPointDensity, PoseDensity
 from edgeparts.errors import InputError
 from edgeparts.models import ObjectLibrary, ObjectModel
-from edgeparts.synthetic import surface_grasps
 
 __all__ = [
     "BODIES",
@@ -246,7 +246,7 @@ def handle_library(
                 visual=visual,
                 grasps=grasps,
                 metadata={
-                    "generator": "edgeparts.testbed.handle_library",
+                    "generator": "edgeparts.datasets.testbed.handle_library",
                     "handle_share": handle_share,
                 },
             )
