@@ -84,8 +84,8 @@ def run(name: str, grasps: int, seed: int, *, volume: bool = True) -> Row:
         setup = time.perf_counter() - t0
         successes, contacts = 0, 0
         t1 = time.perf_counter()
-        for palm2obj in poses:
-            result = execute_grasp(client, hand, body, palm2obj)
+        for palm2object in poses:
+            result = execute_grasp(client, hand, body, palm2object)
             if result.status is GraspStatus.OK:
                 quality = ferrari_canny(
                     result.positions,

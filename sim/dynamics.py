@@ -14,7 +14,7 @@ Model
   loaded as one compound body, its centre of mass at :meth:`Mesh.centre_of_mass`, its mass
   ``density * volume`` clipped to [0.2, 0.5] kg (a mug of 0.3 kg, not a solid block).
 - Hand: the Barrett-like URDF of :mod:`edgeparts.sim.hand` with a free base held by a fixed
-  constraint (max force 500 N) at ``palm2obj``; joints start at the kinematic result. Every
+  constraint (max force 500 N) at ``palm2object``; joints start at the kinematic result. Every
   proximal and distal joint is position-controlled towards its upper limit with torque
   limit ``grip_force * link length`` (``grip_force`` = 7 N at the link's tip, the
   BarrettHand's 15-20 N scaled down), the spread held at its value. With ``closing`` the
@@ -111,7 +111,7 @@ class DynamicResult:
         squeeze (the settled grip) to the end of the test (inf if the test did not start).
     rotation : float, radians
         Angle the object turned in the palm frame over the same span (inf if not started).
-    obj2palm : ndarray of shape (4, 4), metres
+    object2palm : ndarray of shape (4, 4), metres
         The object's final pose in the palm frame (the start pose if not started).
     penetration : float, metres
         Deepest hand-object penetration at the start, >= 0.
@@ -127,16 +127,16 @@ class DynamicResult:
     outcome: DynamicOutcome
     displacement: float
     rotation: float
-    obj2palm: np.ndarray
+    object2palm: np.ndarray
     penetration: float
     n_contacts: int
     mass: float
     seated: float
 
     def __post_init__(self) -> None:
-        arr = np.array(self.obj2palm, dtype=np.float64)
+        arr = np.array(self.object2palm, dtype=np.float64)
         arr.setflags(write=False)
-        object.__setattr__(self, "obj2palm", arr)
+        object.__setattr__(self, "object2palm", arr)
 
     @property
     def held(self) -> bool:
@@ -269,7 +269,7 @@ def _not_started(result: GraspResult, mass: float, penetration: float) -> Dynami
         outcome=DynamicOutcome.START_FAILED,
         displacement=math.inf,
         rotation=math.inf,
-        obj2palm=np.linalg.inv(result.palm2obj),
+        object2palm=np.linalg.inv(result.palm2object),
         penetration=penetration,
         n_contacts=0,
         mass=mass,
@@ -301,7 +301,7 @@ def lift_test(
         The grasped object, in the frame of ``result`` (metres).
     result : GraspResult
         A grasp from :func:`edgeparts.sim.grasping.execute_grasp` on ``mesh``: its palm pose
-        ``palm2obj`` and joint angles are the start of the test.
+        ``palm2object`` and joint angles are the start of the test.
     mu : float
         Coulomb friction coefficient between hand and object, > 0.
     rng : numpy.random.Generator, optional
@@ -420,7 +420,7 @@ def _run(
     index = {}
     for j in range(p.getNumJoints(hand, physicsClientId=c)):
         index[p.getJointInfo(hand, j, physicsClientId=c)[1].decode()] = j
-    palm2world = np.array(result.palm2obj)
+    palm2world = np.array(result.palm2object)
     start = palm2world[:3, 3].copy()
     quat = _quaternion(palm2world)
     p.resetBasePositionAndOrientation(hand, start.tolist(), quat, physicsClientId=c)
@@ -471,23 +471,23 @@ def _run(
     for _ in range(round(_SQUEEZE_S / TIME_STEP)):
         p.stepSimulation(physicsClientId=c)
     # The grip as it settled under the squeeze and gravity: the reference of "held".
-    obj2palm0 = np.linalg.inv(_pose(c, hand)) @ _pose(c, obj)
-    seated = _displacement(np.linalg.inv(palm2world), obj2palm0, com)
+    object2palm0 = np.linalg.inv(_pose(c, hand)) @ _pose(c, obj)
+    seated = _displacement(np.linalg.inv(palm2world), object2palm0, com)
     for offset in _trajectory(lift, shake, rng):
         p.changeConstraint(
             base, (start + offset).tolist(), quat, maxForce=_HOLD_FORCE, physicsClientId=c
         )
         p.stepSimulation(physicsClientId=c)
 
-    obj2palm = np.linalg.inv(_pose(c, hand)) @ _pose(c, obj)
-    displacement, angle = _displacement(obj2palm0, obj2palm, com)
+    object2palm = np.linalg.inv(_pose(c, hand)) @ _pose(c, obj)
+    displacement, angle = _displacement(object2palm0, object2palm, com)
     n_contacts = len(p.getContactPoints(hand, obj, physicsClientId=c))
     held = displacement <= hold_tolerance and n_contacts > 0
     return DynamicResult(
         outcome=DynamicOutcome.HELD if held else DynamicOutcome.DROPPED,
         displacement=displacement,
         rotation=angle,
-        obj2palm=obj2palm,
+        object2palm=object2palm,
         penetration=penetration,
         n_contacts=n_contacts,
         mass=mass,

@@ -77,7 +77,7 @@ class GraspResult:
     Attributes
     ----------
     status : GraspStatus
-    palm2obj : ndarray of shape (4, 4), metres
+    palm2object : ndarray of shape (4, 4), metres
         Palm pose reached (after the approach), palm frame to object frame.
     spread : float, radians
     proximal, distal : ndarray of shape (3,), radians
@@ -96,7 +96,7 @@ class GraspResult:
     """
 
     status: GraspStatus
-    palm2obj: np.ndarray
+    palm2object: np.ndarray
     spread: float
     proximal: np.ndarray
     distal: np.ndarray
@@ -107,7 +107,7 @@ class GraspResult:
     n_fingers_in_contact: int
 
     def __post_init__(self) -> None:
-        for name in ("palm2obj", "proximal", "distal", "positions", "normals"):
+        for name in ("palm2object", "proximal", "distal", "positions", "normals"):
             arr = np.array(getattr(self, name), dtype=np.float64)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -290,7 +290,7 @@ def _close_finger(hand: Hand, body: int, finger: int, step: float, tolerance: fl
 
 
 def _contacts(
-    hand: Hand, body: int, world2obj: np.ndarray, threshold: float, merge: float
+    hand: Hand, body: int, world2object: np.ndarray, threshold: float, merge: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Contacts of every hand link within ``threshold`` of ``body``, in the object frame.
 
@@ -318,7 +318,7 @@ def _contacts(
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64)
     pos_w, nrm_w = np.concatenate(positions), np.concatenate(normals)
     nrm_w /= np.maximum(np.linalg.norm(nrm_w, axis=1, keepdims=True), 1e-300)
-    R, t = world2obj[:3, :3], world2obj[:3, 3]
+    R, t = world2object[:3, :3], world2object[:3, 3]
     fingers = [-1 if hand.finger_of(k) is None else hand.finger_of(k) for k in links]
     return pos_w @ R.T + t, nrm_w @ R.T, np.array(links), np.array(fingers, dtype=np.int64)
 
@@ -327,8 +327,8 @@ def execute_grasp(
     client: int,
     hand: Hand,
     body: int,
-    palm2obj: object,
-    obj2world: object | None = None,
+    palm2object: object,
+    object2world: object | None = None,
     *,
     spread: float = 0.0,
     backoff: float = 0.10,
@@ -339,7 +339,7 @@ def execute_grasp(
 ) -> GraspResult:
     """Execute a grasp kinematically: approach along +z until contact, close the fingers.
 
-    The hand starts fully open (spread ``spread``) at ``palm2obj`` moved by ``backoff``
+    The hand starts fully open (spread ``spread``) at ``palm2object`` moved by ``backoff``
     along its -z axis, and is rejected if it penetrates the object there. It then moves
     along +z until any link (palm or finger) touches the object, or until it has passed the
     requested pose by ``overshoot``. Each finger then closes with the BarrettHand breakaway
@@ -360,9 +360,9 @@ def execute_grasp(
         The hand; its pose and joints are changed.
     body : int
         PyBullet body id of the (static) object.
-    palm2obj : array_like of shape (4, 4), metres
+    palm2object : array_like of shape (4, 4), metres
         Requested palm pose in the object frame; its z axis is the approach direction.
-    obj2world : array_like of shape (4, 4), metres, optional
+    object2world : array_like of shape (4, 4), metres, optional
         Where ``body``'s frame is in the world (identity if None). It must match the body's
         pose in ``client``; it is used to place the hand and to express the contacts.
     spread : float, radians
@@ -410,8 +410,8 @@ def execute_grasp(
     except p.error as err:
         msg = f"Expected body to be a body id of client {client}, got {body}."
         raise InputError(msg) from err
-    palm2obj = check_pose("palm2obj", palm2obj)
-    obj2world = np.eye(4) if obj2world is None else check_pose("obj2world", obj2world)
+    palm2object = check_pose("palm2object", palm2object)
+    object2world = np.eye(4) if object2world is None else check_pose("object2world", object2world)
     backoff = check_scalar("backoff", backoff, "metres", allow_zero=True)
     overshoot = check_scalar("overshoot", overshoot, "metres", allow_zero=True)
     step = check_scalar("step", step, "metres")
@@ -423,8 +423,8 @@ def execute_grasp(
         msg = f"Expected spread in [0, {hand.spec.spread_limit:.6g}] radians, got {spread!r}."
         raise InputError(msg)
 
-    world2obj = np.linalg.inv(obj2world)
-    start = _translated(obj2world @ palm2obj, -backoff)
+    world2object = np.linalg.inv(object2world)
+    start = _translated(object2world @ palm2object, -backoff)
     hand.set_joints(spread, np.zeros(3), np.zeros(3))
     hand.set_pose(start)
 
@@ -433,7 +433,7 @@ def execute_grasp(
         positions, normals, links, fingers = contacts
         return GraspResult(
             status=status,
-            palm2obj=world2obj @ palm2world,
+            palm2object=world2object @ palm2world,
             spread=spread_now,
             proximal=qp,
             distal=qd,
@@ -464,7 +464,7 @@ def execute_grasp(
         return result(GraspStatus.NO_CONTACT, reached, empty)
     for finger in range(3):
         _close_finger(hand, body, finger, step, tolerance)
-    contacts = _contacts(hand, body, world2obj, threshold, merge)
+    contacts = _contacts(hand, body, world2object, threshold, merge)
     return result(GraspStatus.OK, reached, contacts)
 
 

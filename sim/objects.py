@@ -757,7 +757,7 @@ def load_mesh(
 # --- PyBullet ---------------------------------------------------------------------------
 
 
-def add_to_world(client: int, mesh: Mesh, obj2world: np.ndarray | None = None) -> int:
+def add_to_world(client: int, mesh: Mesh, object2world: np.ndarray | None = None) -> int:
     """Add ``mesh`` as a static concave body to the PyBullet physics client ``client``.
 
     The collision shape is a ``GEOM_FORCE_CONCAVE_TRIMESH`` of the mesh's own triangles (a
@@ -768,7 +768,7 @@ def add_to_world(client: int, mesh: Mesh, obj2world: np.ndarray | None = None) -
     client : int
         Id returned by ``pybullet.connect``.
     mesh : Mesh
-    obj2world : ndarray of shape (4, 4), optional
+    object2world : ndarray of shape (4, 4), optional
         Pose of the body; the identity by default.
 
     Returns
@@ -782,7 +782,11 @@ def add_to_world(client: int, mesh: Mesh, obj2world: np.ndarray | None = None) -
     if not pybullet.isConnected(physicsClientId=client):
         msg = f"PyBullet client {client} is not connected; use pybullet.connect(pybullet.DIRECT)."
         raise InputError(msg)
-    T = np.eye(4) if obj2world is None else check_transforms(np.reshape(obj2world, (1, 4, 4)))[0]
+    T = (
+        np.eye(4)
+        if object2world is None
+        else check_transforms(np.reshape(object2world, (1, 4, 4)))[0]
+    )
     vertices = mesh.vertices.tolist()
     indices = mesh.faces.ravel().tolist()
     collision = pybullet.createCollisionShape(

@@ -408,7 +408,7 @@ def object_scene(
     rng: np.random.Generator,
     *,
     segments: int = 96,
-    obj2world=None,
+    object2world=None,
     n_stripes: int = 4,
     n_patches: int = 48,
     patch_size: tuple[float, float] = (0.008, 0.025),
@@ -438,7 +438,7 @@ def object_scene(
     rng : numpy.random.Generator
     segments : int
         Angular divisions of the body (handles and spouts: segments // 4, at least 12).
-    obj2world : ndarray of shape (4, 4), optional
+    object2world : ndarray of shape (4, 4), optional
     n_stripes, n_patches : int
     patch_size : (float, float), metres
     margin : float
@@ -480,7 +480,7 @@ def object_scene(
         msg = f"Expected crease_angle in (0, pi) radians, got {crease_angle!r}."
         raise InputError(msg)
     texel = check_scalar("texel", texel, "metres")
-    T = np.eye(4) if obj2world is None else _transform(obj2world, "obj2world")
+    T = np.eye(4) if object2world is None else _transform(object2world, "object2world")
     base_colour = _check_colour(base, "base")
     generator = OBJECTS[name]
     if name in ("knife", "mug", "pan", "teapot"):

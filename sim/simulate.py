@@ -275,7 +275,7 @@ def _execute(mesh: Mesh, poses: np.ndarray, settings: SimSettings) -> GraspBatch
             client, hand, body, pose, spread=settings.spread, backoff=settings.backoff
         )
         status[i] = _STATUS.index(res.status)
-        reached[i] = res.palm2obj
+        reached[i] = res.palm2object
         n_contacts[i], n_fingers[i] = res.n_contacts, res.n_fingers_in_contact
         if res.status is GraspStatus.OK and res.n_contacts > 0:
             q = ferrari_canny(

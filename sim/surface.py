@@ -213,10 +213,10 @@ def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     if np.linalg.norm(x) < 1e-9:
         x = np.array([1.0, 0.0, 0.0])
     x /= np.linalg.norm(x)
-    cam2obj = np.eye(4)
-    cam2obj[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
-    cam2obj[:3, 3] = eye
-    return cam2obj
+    cam2object = np.eye(4)
+    cam2object[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    cam2object[:3, 3] = eye
+    return cam2object
 
 
 def rendered_points(
@@ -299,9 +299,9 @@ def rendered_points(
         for view, (az, el) in enumerate(zip(azimuths, elevations, strict=True)):
             direction = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az)])
             eye = target + distance * np.array([*direction, math.sin(el)])
-            cam2obj = _look_at(eye, target)
+            cam2object = _look_at(eye, target)
             view_matrix = pybullet.computeViewMatrix(
-                eye.tolist(), target.tolist(), (-cam2obj[:3, 1]).tolist(), physicsClientId=client
+                eye.tolist(), target.tolist(), (-cam2object[:3, 1]).tolist(), physicsClientId=client
             )
             _, _, _, depth, seg = pybullet.getCameraImage(
                 width,
@@ -316,7 +316,7 @@ def rendered_points(
             d = depth[mask]
             z = far * near / (far - (far - near) * d)
             cam = np.concatenate([rays[mask] * z[:, None], z[:, None]], axis=1)
-            pts = cam @ cam2obj[:3, :3].T + cam2obj[:3, 3]
+            pts = cam @ cam2object[:3, :3].T + cam2object[:3, 3]
             if len(pts) < max(k, 3):
                 continue
             nrm = pca_normals(pts, k)

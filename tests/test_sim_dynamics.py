@@ -48,11 +48,11 @@ def power_grasp() -> tuple[Mesh, GraspResult]:
     return mesh, result
 
 
-def open_result(palm2obj: np.ndarray, status: GraspStatus = GraspStatus.OK) -> GraspResult:
+def open_result(palm2object: np.ndarray, status: GraspStatus = GraspStatus.OK) -> GraspResult:
     empty = np.zeros((0, 3))
     return GraspResult(
         status=status,
-        palm2obj=palm2obj,
+        palm2object=palm2object,
         spread=0.0,
         proximal=np.zeros(3),
         distal=np.zeros(3),
@@ -73,7 +73,7 @@ def test_cube_power_grasp_is_held(power_grasp):
     assert outcome.n_contacts > 0
     assert outcome.penetration < 0.005
     assert 0.2 <= outcome.mass <= 0.5
-    assert not outcome.obj2palm.flags.writeable
+    assert not outcome.object2palm.flags.writeable
 
 
 def test_palm_resting_on_top_with_open_fingers_drops_the_cube():
@@ -104,7 +104,7 @@ def test_lift_test_is_deterministic(power_grasp):
     a = lift_test(mesh, result, rng=np.random.default_rng(3))
     b = lift_test(mesh, result, rng=np.random.default_rng(3))
     assert a.outcome is b.outcome
-    np.testing.assert_array_equal(a.obj2palm, b.obj2palm)
+    np.testing.assert_array_equal(a.object2palm, b.object2palm)
     assert a.displacement == b.displacement
 
 

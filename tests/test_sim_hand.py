@@ -46,23 +46,23 @@ def rigid(rotvec, t) -> np.ndarray:
     return T
 
 
-def static_body(client, shape: int, obj2world=None) -> int:
-    """A static body with collision shape ``shape`` at ``obj2world`` (inertial = link frame)."""
-    T = np.eye(4) if obj2world is None else obj2world
+def static_body(client, shape: int, object2world=None) -> int:
+    """A static body with collision shape ``shape`` at ``object2world`` (inertial = link frame)."""
+    T = np.eye(4) if object2world is None else object2world
     q = xyzw_from_wxyz(quaternion_from_matrix(T[:3, :3])).tolist()
     return p.createMultiBody(
         0, shape, basePosition=T[:3, 3].tolist(), baseOrientation=q, physicsClientId=client
     )
 
 
-def sphere(client, obj2world=None, radius=R_SPHERE) -> int:
+def sphere(client, object2world=None, radius=R_SPHERE) -> int:
     shape = p.createCollisionShape(p.GEOM_SPHERE, radius=radius, physicsClientId=client)
-    return static_body(client, shape, obj2world)
+    return static_body(client, shape, object2world)
 
 
-def box(client, half_extents, obj2world=None) -> int:
+def box(client, half_extents, object2world=None) -> int:
     shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half_extents, physicsClientId=client)
-    return static_body(client, shape, obj2world)
+    return static_body(client, shape, object2world)
 
 
 def load_obj(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -248,18 +248,20 @@ def test_sphere_grasp_closes_all_fingers_without_penetration(client, hand):
     check_sphere_contacts(result, np.zeros(3), R_SPHERE)
     assert min_distance(client, hand, body) >= -5e-4
     # The palm stopped on the sphere's top: 0 <= gap <= tolerance.
-    assert R_SPHERE <= result.palm2obj[2, 3] <= R_SPHERE + 5e-4
-    np.testing.assert_allclose(result.palm2obj[:3, :3], np.diag([1.0, -1.0, -1.0]))
+    assert R_SPHERE <= result.palm2object[2, 3] <= R_SPHERE + 5e-4
+    np.testing.assert_allclose(result.palm2object[:3, :3], np.diag([1.0, -1.0, -1.0]))
     assert not result.positions.flags.writeable
 
 
 def test_grasp_is_invariant_to_the_object_pose(client, hand):
-    palm2obj = facing_down([0.004, -0.003, 0], R_SPHERE + 0.03) @ rigid([0, 0, 0.4], [0, 0, 0])
-    ref = execute_grasp(client, hand, sphere(client), palm2obj, spread=0.6)
-    obj2world = rigid([0.5, -0.4, 2.0], [0.3, -0.2, 0.5])
-    moved = execute_grasp(client, hand, sphere(client, obj2world), palm2obj, obj2world, spread=0.6)
+    palm2object = facing_down([0.004, -0.003, 0], R_SPHERE + 0.03) @ rigid([0, 0, 0.4], [0, 0, 0])
+    ref = execute_grasp(client, hand, sphere(client), palm2object, spread=0.6)
+    object2world = rigid([0.5, -0.4, 2.0], [0.3, -0.2, 0.5])
+    moved = execute_grasp(
+        client, hand, sphere(client, object2world), palm2object, object2world, spread=0.6
+    )
     assert moved.status == ref.status == GraspStatus.OK
-    np.testing.assert_allclose(moved.palm2obj, ref.palm2obj, atol=1e-5)
+    np.testing.assert_allclose(moved.palm2object, ref.palm2object, atol=1e-5)
     np.testing.assert_allclose(moved.proximal, ref.proximal, atol=1e-3)
     check_sphere_contacts(moved, np.zeros(3), R_SPHERE)
     assert moved.n_fingers_in_contact == ref.n_fingers_in_contact
@@ -268,8 +270,8 @@ def test_grasp_is_invariant_to_the_object_pose(client, hand):
 def test_box_grasp_contacts_on_faces(client, hand):
     half = np.array([0.02, 0.03, 0.04])
     body = box(client, half.tolist())
-    palm2obj = rigid([0, math.pi / 2, 0], [-0.05, 0, 0])  # approach along +x
-    result = execute_grasp(client, hand, body, palm2obj, spread=0.0)
+    palm2object = rigid([0, math.pi / 2, 0], [-0.05, 0, 0])  # approach along +x
+    result = execute_grasp(client, hand, body, palm2object, spread=0.0)
     assert result.status == GraspStatus.OK
     assert result.n_fingers_in_contact >= 2
     pos = result.positions
@@ -289,7 +291,7 @@ def test_contacts_follow_graspits_threshold_and_duplicate_merging(client, hand):
     plate = box(client, [0.2, 0.06, 0.005], rigid([0, 0, 0], [0, 0, 0.04]))  # between fingers
     result = execute_grasp(client, hand, plate, np.eye(4), backoff=0.0, overshoot=0.05)
     assert result.status == GraspStatus.OK
-    gap = result.palm2obj[2, 3] + SPEC.knuckle_top - (0.04 - 0.005)
+    gap = result.palm2object[2, 3] + SPEC.knuckle_top - (0.04 - 0.005)
     assert -1e-7 <= -gap <= 0.5e-4  # stopped within half the threshold, no penetration
     housings = [hand.palm, *hand.spread_joints]
     on = np.isin(result.links, housings)  # (the closing fingers meet the plate's edges)
@@ -341,20 +343,20 @@ def test_start_in_collision(client, hand):
 
 def test_missing_approach_gives_no_contact(client, hand):
     body = sphere(client)
-    palm2obj = facing_down([0.4, 0, 0], 0.05)
-    result = execute_grasp(client, hand, body, palm2obj, backoff=0.1, overshoot=0.05)
+    palm2object = facing_down([0.4, 0, 0], 0.05)
+    result = execute_grasp(client, hand, body, palm2object, backoff=0.1, overshoot=0.05)
     assert result.status == GraspStatus.NO_CONTACT
     assert result.n_contacts == 0
-    np.testing.assert_allclose(result.palm2obj[:3, 3], [0.4, 0, 0.0])  # 5 cm past the pose
+    np.testing.assert_allclose(result.palm2object[:3, 3], [0.4, 0, 0.0])  # 5 cm past the pose
     np.testing.assert_allclose(result.proximal, 0.0)
 
 
 def test_execution_is_deterministic(client, hand):
     body = sphere(client)
-    palm2obj = facing_down([0.01, 0.005, 0], 0.06) @ rigid([0, 0, 1.0], [0, 0, 0])
-    a = execute_grasp(client, hand, body, palm2obj, spread=0.3)
-    b = execute_grasp(client, hand, body, palm2obj, spread=0.3)
-    for name in ("palm2obj", "proximal", "distal", "positions", "normals", "links"):
+    palm2object = facing_down([0.01, 0.005, 0], 0.06) @ rigid([0, 0, 1.0], [0, 0, 0])
+    a = execute_grasp(client, hand, body, palm2object, spread=0.3)
+    b = execute_grasp(client, hand, body, palm2object, spread=0.3)
+    for name in ("palm2object", "proximal", "distal", "positions", "normals", "links"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
@@ -362,9 +364,9 @@ def test_execute_grasp_validation(client, hand):
     body = sphere(client)
     with pytest.raises(InputError, match="backoff"):
         execute_grasp(client, hand, body, np.eye(4), backoff=-0.1)
-    with pytest.raises(InputError, match=r"palm2obj with shape \(4, 4\)"):
+    with pytest.raises(InputError, match=r"palm2object with shape \(4, 4\)"):
         execute_grasp(client, hand, body, np.eye(3))
-    with pytest.raises(InputError, match="obj2world to be a rigid"):
+    with pytest.raises(InputError, match="object2world to be a rigid"):
         execute_grasp(client, hand, body, np.eye(4), 2.0 * np.eye(4) + np.diag([0, 0, 0, -1]))
     with pytest.raises(InputError, match="other than the hand"):
         execute_grasp(client, hand, hand.body, np.eye(4))
@@ -437,8 +439,8 @@ def test_mug_grasps_touch_the_mug(client, hand):
     probe = p.createMultiBody(0, probe_shape, basePosition=[1, 1, 1], physicsClientId=client)
     poses = surface_normal_poses(points, normals, 30, np.random.default_rng(5))
     fingers = []
-    for palm2obj in poses:
-        r = execute_grasp(client, hand, body, palm2obj)
+    for palm2object in poses:
+        r = execute_grasp(client, hand, body, palm2object)
         if r.status != GraspStatus.OK:
             continue
         fingers.append(r.n_fingers_in_contact)
@@ -484,7 +486,7 @@ def test_mug_grasps_match_the_per_step_reference(client, hand, monkeypatch):
     slow = [execute_grasp(client, hand, body, T) for T in poses]
     for a, b in zip(fast, slow, strict=True):
         assert a.status == b.status
-        for name in ("palm2obj", "proximal", "distal", "positions", "normals", "links"):
+        for name in ("palm2object", "proximal", "distal", "positions", "normals", "links"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
@@ -505,7 +507,7 @@ def test_growing_query_radius_stops_where_fixed_steps_stop(client, hand, monkeyp
         if a.status is not GraspStatus.OK:
             continue
         ok += 1
-        np.testing.assert_allclose(a.palm2obj[:3, 3], b.palm2obj[:3, 3], atol=5e-4)
+        np.testing.assert_allclose(a.palm2object[:3, 3], b.palm2object[:3, 3], atol=5e-4)
         if a.n_fingers_in_contact == b.n_fingers_in_contact:
             # a finger's angle within the tolerance's worth of rotation at its reach
             np.testing.assert_allclose(a.proximal, b.proximal, atol=0.02)

@@ -158,4 +158,4 @@ def test_grasps_execute_on_the_handles(name, box):
     lo, hi = mesh.vertices.min(axis=0) - 1e-3, mesh.vertices.max(axis=0) + 1e-3
     for r in ok:  # contacts are on the object
         assert ((r.positions >= lo) & (r.positions <= hi)).all()
-    assert all(math.isfinite(r.palm2obj.sum()) for r in results)
+    assert all(math.isfinite(r.palm2object.sum()) for r in results)

@@ -428,7 +428,9 @@ def test_object_scene_pose_moves_everything():
     T[:3, :3] = matrix_from_rotvec([0.2, 0.4, -1.0])
     T[:3, 3] = [0.1, -0.2, 0.3]
     a = render.object_scene("mug", np.random.default_rng(4), segments=32, n_patches=8)
-    b = render.object_scene("mug", np.random.default_rng(4), segments=32, n_patches=8, obj2world=T)
+    b = render.object_scene(
+        "mug", np.random.default_rng(4), segments=32, n_patches=8, object2world=T
+    )
     moved = a.texture_edges @ T[:3, :3].T + T[:3, 3]
     np.testing.assert_allclose(b.texture_edges, moved, atol=1e-12)
     np.testing.assert_allclose(

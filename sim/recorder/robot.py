@@ -256,12 +256,12 @@ class GraspWorld:
         if p.isConnected(physicsClientId=self.client):
             p.disconnect(physicsClientId=self.client)
 
-    def _place_table(self, obj2base: np.ndarray) -> None:
+    def _place_table(self, object2base: np.ndarray) -> None:
         """Put the table under the object; its stand is at the rest frame's (x, y), turned
-        and shifted with the object (``obj2base @ inv(rest)``)."""
-        table2base = obj2base @ np.linalg.inv(self.rest)
+        and shifted with the object (``object2base @ inv(rest)``)."""
+        table2base = object2base @ np.linalg.inv(self.rest)
         table2base[2, 3] = -self._table_half
-        T = np.linalg.inv(obj2base) @ table2base
+        T = np.linalg.inv(object2base) @ table2base
         q = xyzw_from_wxyz(quaternion_from_matrix(T[:3, :3]))
         p.resetBasePositionAndOrientation(
             self.table, T[:3, 3].tolist(), q.tolist(), physicsClientId=self.client
@@ -281,8 +281,8 @@ class GraspWorld:
                 pose[:3, 0], pose[:3, 1] = x, np.cross(z, x)
         return pose
 
-    def attempt(self, obj2base: np.ndarray, rng: np.random.Generator, max_draws: int) -> Attempt:
-        """Plan, execute and judge one grasp on the object at ``obj2base`` (a placement of
+    def attempt(self, object2base: np.ndarray, rng: np.random.Generator, max_draws: int) -> Attempt:
+        """Plan, execute and judge one grasp on the object at ``object2base`` (a placement of
         ``rest`` on the table).
 
         The planner checks each drawn pose against the environment as a grasp planner with
@@ -291,7 +291,7 @@ class GraspWorld:
         table or the stand, up to ``max_draws`` draws (the last one is executed anyway).
         The outcome is then the oracle's alone.
         """
-        self._place_table(obj2base)
+        self._place_table(object2base)
         sim, hand = self.sim, self.hand
         redraws = 0
         res = None
@@ -321,7 +321,7 @@ class GraspWorld:
                 res.positions, res.normals, self.centre, self.scale, sim.quality(), volume=False
             ).epsilon
             if self.oracle == "lift":
-                turned = dataclasses.replace(res, palm2obj=self._turn @ res.palm2obj)
+                turned = dataclasses.replace(res, palm2object=self._turn @ res.palm2object)
                 held = lift_test(self.lift_mesh, turned, mu=sim.mu, rng=rng).held
         spec = hand.spec
         if res.status is GraspStatus.NO_CONTACT:  # the fingers close on nothing
@@ -331,7 +331,7 @@ class GraspWorld:
         success = held if self.oracle == "lift" else bool(ok and eps > sim.threshold)
         return Attempt(
             requested=pose,
-            reached=res.palm2obj,
+            reached=res.palm2object,
             status=res.status,
             epsilon=float(eps),
             held=bool(held),

@@ -127,16 +127,16 @@ def simulate(
     def view(
         renderer: SceneRenderer,
         stamp: int,
-        obj2base: np.ndarray,
+        object2base: np.ndarray,
         trial: int,
         azimuth: float,
         track: bool,
     ) -> np.ndarray:
-        centre = obj2base[:3, :3] @ centre_obj + obj2base[:3, 3]
+        centre = object2base[:3, :3] @ centre_obj + object2base[:3, 3]
         cam2base = camera_pose(centre, place_rng, distance, s.elevation, azimuth, s.aim_jitter)
         head2base = cam2base @ invert_transforms(mount_true)
         head_at([stamp - _ns(s.settle), stamp], head2base)
-        frame = renderer.render_stereo(s.rig, invert_transforms(obj2base) @ cam2base)
+        frame = renderer.render_stereo(s.rig, invert_transforms(object2base) @ cam2base)
         for side, info, image, frame_id in (
             ("left", left_info, frame.left, LEFT),
             ("right", right_info, frame.right, RIGHT),
@@ -148,7 +148,7 @@ def simulate(
         views["cam"].append(cam2base)
         views["head"].append(head2base)
         if track:
-            true = invert_transforms(cam2base) @ obj2base
+            true = invert_transforms(cam2base) @ object2base
             n = s.tracker_samples
             pert = perturbation(
                 noise_rng,
@@ -181,8 +181,8 @@ def simulate(
     # in the object's frame with each placement; only the light changes between trials.
     renderer = SceneRenderer(scene)
 
-    def light_for(obj2base: np.ndarray) -> SceneRenderer:
-        renderer.set_light(obj2base[:3, :3].T @ light_base)
+    def light_for(object2base: np.ndarray) -> SceneRenderer:
+        renderer.set_light(object2base[:3, :3].T @ light_base)
         return renderer
 
     world = GraspWorld(
@@ -232,26 +232,26 @@ def simulate(
             view(renderer, t0 + _ns(1.0 + i), survey, -1, az, True)
         start = t0 + _ns(1.0 + s.n_survey)
         for k in range(s.n_trials):
-            obj2base = table_pose(rest, place_rng, _TABLE_X, _TABLE_Y)
+            object2base = table_pose(rest, place_rng, _TABLE_X, _TABLE_Y)
             close = start + _ns(1.0 + s.approach)
             track = bool(place_rng.random() >= s.tracker_dropout)
             head2base = view(
-                light_for(obj2base),
+                light_for(object2base),
                 start + _ns(0.5),
-                obj2base,
+                object2base,
                 k,
                 place_rng.uniform(-math.pi, math.pi),
                 track,
             )
             head_at([close, close + _ns(1.0)], head2base)
-            a = world.attempt(obj2base, grasp_rng, s.max_draws)
+            a = world.attempt(object2base, grasp_rng, s.max_draws)
             _publish_grasp(
                 w,
                 cfg,
                 s,
                 k,
                 name,
-                obj2base,
+                object2base,
                 a,
                 start,
                 close,
@@ -322,7 +322,7 @@ def _publish_grasp(
     s: ExplorationSettings,
     k: int,
     name: str,
-    obj2base: np.ndarray,
+    object2base: np.ndarray,
     a: Any,
     start: int,
     close: int,
@@ -339,7 +339,7 @@ def _publish_grasp(
     travel = a.reached[:3, 3] - (a.requested[:3, 3] - s.sim.backoff * a.requested[:3, 2])
     poses = np.repeat(a.reached[None], m, axis=0)
     poses[:, :3, 3] = a.reached[:3, 3] - (1.0 - reach)[:, None] * travel
-    true = obj2base @ poses
+    true = object2base @ poses
     pert = perturbation(
         noise_rng,
         m,
@@ -369,7 +369,7 @@ def _publish_grasp(
     outcome = close + _ns(1.0)
     w.write_outcome(Trial(k, name, a.success, a.epsilon, cfg.gripper_frame, start, close, outcome))
     for key, val in (
-        ("obj", obj2base), ("start", start), ("close", close), ("outcome", outcome),
+        ("obj", object2base), ("start", start), ("close", close), ("outcome", outcome),
         ("success", a.success), ("held", a.held), ("table", a.table_contact), ("eps", a.epsilon),
         ("status", a.status.value), ("redraws", a.redraws), ("g2b", g2b), ("g2o", a.reached),
         ("req", a.requested), ("gstamps", stamps), ("gtrue", true), ("gdp", pert.position),
