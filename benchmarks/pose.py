@@ -147,7 +147,7 @@ def run_trial(
         )
     else:
         # Partial views come from a known camera, as on a robot: say where it stood.
-        view = None if scene.camera2world is None else scene.camera2world[:3, 3]
+        view = None if scene.cam2world is None else scene.cam2world[:3, 3]
         result = aligner(model, observed, rng=align_rng, viewpoint=view)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     best = np.asarray(result.best_pose, dtype=np.float64)

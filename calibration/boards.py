@@ -3,7 +3,7 @@
 A :class:`Checkerboard` of ``cols x rows`` *inner* corners (the convention of ROS
 ``camera_calibration``: a board of 10 x 7 squares has 9 x 6 inner corners) defines the board
 frame: origin at the first inner corner, x along a row of corners, y along a column, z = x cross
-y (into the board when the camera sees its printed side, so board2camera has a positive z
+y (into the board when the camera sees its printed side, so board2cam has a positive z
 axis component away from the camera). Corner ``k = j * cols + i`` sits at ``(i * square,
 j * square, 0)``. The inner square between corners 0, 1, cols and cols + 1 is black.
 

@@ -3,13 +3,13 @@
 Two setups (:class:`HandEyeSetup`):
 
 - ``eye-in-hand``: the camera rides on the gripper, the board stands still in the robot's
-  base frame. Estimated: ``camera2gripper`` = X with ``gripper2base_i @ X @ board2camera_i
+  base frame. Estimated: ``cam2gripper`` = X with ``gripper2base_i @ X @ board2cam_i
   = board2base`` for every view i.
 - ``eye-to-hand``: the camera stands still, the board is held by the gripper. Estimated:
-  ``camera2base`` = Y with ``base2gripper_i @ Y @ board2camera_i = board2gripper`` for
+  ``cam2base`` = Y with ``base2gripper_i @ Y @ board2cam_i = board2gripper`` for
   every view; ``cv2.calibrateHandEye`` solves it when given the inverted robot poses.
 
-``board2camera_i`` comes from ``cv2.solvePnP`` (IPPE, then Levenberg-Marquardt) on the
+``board2cam_i`` comes from ``cv2.solvePnP`` (IPPE, then Levenberg-Marquardt) on the
 detected corners; the board frame must be the same physical frame in every view, which the
 canonical corner order guarantees for boards whose ``cols + rows`` is odd (see
 :mod:`~edgeparts.calibration.boards`).
@@ -212,7 +212,7 @@ def board_poses(corners, board: Checkerboard, camera: CameraInfo) -> tuple[np.nd
 
     Returns
     -------
-    board2camera : ndarray of shape (n, 4, 4), metres
+    board2cam : ndarray of shape (n, 4, 4), metres
     rms : ndarray of shape (n,), pixels
         Reprojection RMS of each pose.
     """
@@ -248,7 +248,7 @@ class HandEyeCalibration:
     setup : HandEyeSetup
     method : HandEyeMethod
     transform : ndarray of shape (4, 4), metres
-        ``camera2gripper`` (eye-in-hand) or ``camera2base`` (eye-to-hand).
+        ``cam2gripper`` (eye-in-hand) or ``cam2base`` (eye-to-hand).
     motion_residuals : ndarray of shape (n - 1, 2)
         Per consecutive pair of views: rotation (radians) and translation (metres) of
         ``inv(X B) A X``.
@@ -315,7 +315,7 @@ def _check_motions(moving2fixed: np.ndarray) -> None:
 
 def calibrate_hand_eye(
     gripper2base,
-    board2camera,
+    board2cam,
     *,
     setup: HandEyeSetup | str = HandEyeSetup.EYE_IN_HAND,
     method: HandEyeMethod | str = HandEyeMethod.TSAI,
@@ -326,7 +326,7 @@ def calibrate_hand_eye(
     ----------
     gripper2base : array_like of shape (n, 4, 4), metres
         Robot poses, one per view (n >= 3), in the order the robot moved.
-    board2camera : array_like of shape (n, 4, 4), metres
+    board2cam : array_like of shape (n, 4, 4), metres
         Board poses in the camera for the same views.
     setup : HandEyeSetup or str
         ``eye-in-hand`` (default) or ``eye-to-hand``.
@@ -345,7 +345,7 @@ def calibrate_hand_eye(
     kind = HandEyeSetup.parse(setup)
     solver = HandEyeMethod.parse(method)
     G = check_transforms(gripper2base, "gripper2base", atol=1e-5)
-    C = check_transforms(board2camera, "board2camera", atol=1e-5)
+    C = check_transforms(board2cam, "board2cam", atol=1e-5)
     if len(G) != len(C) or len(G) < 3:
         msg = f"Expected at least 3 robot poses and as many board poses, got {len(G)} and {len(C)}."
         raise InputError(msg)

@@ -14,7 +14,7 @@ default 2 x 2 samples as with more.
 The printed board is :class:`~edgeparts.calibration.boards.Checkerboard`'s: black inner
 square at corner 0, one row of outer squares around the inner corners, then a white border.
 
-:func:`random_board_poses` draws board2camera poses that keep the whole board (with its
+:func:`random_board_poses` draws board2cam poses that keep the whole board (with its
 border) inside every camera of a rig, for stereo and hand-eye experiments.
 """
 
@@ -89,7 +89,7 @@ def _render(
     height: int,
     K: np.ndarray,
     D: np.ndarray,
-    board2camera: np.ndarray,
+    board2cam: np.ndarray,
     cols: int,
     rows: int,
     square: float,
@@ -105,8 +105,8 @@ def _render(
     """
     out = np.empty((height, width))
     fx, fy, cx, cy, skew = K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]
-    R = board2camera[:3, :3]
-    t = board2camera[:3, 3]
+    R = board2cam[:3, :3]
+    t = board2cam[:3, 3]
     nx, ny, nz = R[0, 2], R[1, 2], R[2, 2]
     nt = nx * t[0] + ny * t[1] + nz * t[2]
     cell = 1.0 / supersample
@@ -204,7 +204,7 @@ def _check_camera(camera: CameraInfo) -> tuple[np.ndarray, np.ndarray, int, int]
 def render_board(
     camera: CameraInfo,
     board: Checkerboard,
-    board2camera,
+    board2cam,
     *,
     supersample: int = 2,
     border: float | None = None,
@@ -219,7 +219,7 @@ def render_board(
     camera : edgeparts.camera.CameraInfo
         Raw camera: ``K``, ``D`` (plumb_bob or rational_polynomial), ``width``, ``height``.
     board : Checkerboard
-    board2camera : array_like of shape (4, 4) or (n, 4, 4), metres
+    board2cam : array_like of shape (4, 4) or (n, 4, 4), metres
         Board frame to camera optical frame.
     supersample : int
         Samples per pixel along each axis (``supersample**2`` per pixel).
@@ -236,10 +236,8 @@ def render_board(
     ndarray of shape (height, width) or (n, height, width), uint8
     """
     K, D, width, height = _check_camera(camera)
-    poses = check_transforms(
-        np.asarray(board2camera, dtype=np.float64).reshape(-1, 4, 4), "board2camera"
-    )
-    single = np.ndim(board2camera) == 2
+    poses = check_transforms(np.asarray(board2cam, dtype=np.float64).reshape(-1, 4, 4), "board2cam")
+    single = np.ndim(board2cam) == 2
     ss = check_count(supersample, "supersample")
     margin = (
         0.5 * board.square if border is None else check_scalar("border", border, allow_zero=True)
@@ -266,7 +264,7 @@ def random_board_poses(
     rng: np.random.Generator,
     board: Checkerboard,
     cameras: Sequence[CameraInfo],
-    ref2cameras=None,
+    ref2cams=None,
     *,
     distance: tuple[float, float] = (0.35, 0.6),
     tilt: tuple[float, float] = (0.1, 0.6),
@@ -284,7 +282,7 @@ def random_board_poses(
     board : Checkerboard
     cameras : sequence of edgeparts.camera.CameraInfo
         The cameras that must see the board (e.g. ``[left, right]`` of a rig).
-    ref2cameras : array_like of shape (m, 4, 4), metres, optional
+    ref2cams : array_like of shape (m, 4, 4), metres, optional
         Reference frame to each camera; default identity for the first camera and every
         other (pass ``[np.eye(4), left2right]`` for a stereo rig with the left as reference).
     distance : (float, float), metres
@@ -303,7 +301,7 @@ def random_board_poses(
     -------
     board2ref : ndarray of shape (n, 4, 4)
         Board frame to the reference frame (the first camera for the default
-        ``ref2cameras``).
+        ``ref2cams``).
     """
     n = check_count(n, "n")
     rng = check_rng(rng)
@@ -327,11 +325,11 @@ def random_board_poses(
     centre = outline.mean(axis=0)
     refs = (
         np.repeat(np.eye(4)[None], len(infos), axis=0)
-        if ref2cameras is None
-        else check_transforms(ref2cameras, "ref2cameras")
+        if ref2cams is None
+        else check_transforms(ref2cams, "ref2cams")
     )
     if len(refs) != len(infos):
-        msg = f"Expected one ref2camera transform per camera ({len(infos)}), got {len(refs)}."
+        msg = f"Expected one ref2cam transform per camera ({len(infos)}), got {len(refs)}."
         raise InputError(msg)
     K0, D0, w0, h0 = infos[0]
     poses: list[np.ndarray] = []
@@ -371,15 +369,15 @@ def random_board_poses(
     raise InputError(msg)
 
 
-def _in_view(points, K, D, w, h, board2camera, margin) -> bool:
-    cam = points @ board2camera[:3, :3].T + board2camera[:3, 3]
+def _in_view(points, K, D, w, h, board2cam, margin) -> bool:
+    cam = points @ board2cam[:3, :3].T + board2cam[:3, 3]
     if (cam[:, 2] <= 0.05).any():
         return False
     # The board's printed side must face the camera: its z axis points away from it.
-    normal = board2camera[:3, 2]
-    if normal @ board2camera[:3, 3] <= 0:
+    normal = board2cam[:3, 2]
+    if normal @ board2cam[:3, 3] <= 0:
         return False
-    uv = project_points(points, K, D, board2camera)
+    uv = project_points(points, K, D, board2cam)
     inside = (uv[:, 0] >= margin) & (uv[:, 0] <= w - 1 - margin)
     inside &= (uv[:, 1] >= margin) & (uv[:, 1] <= h - 1 - margin)
     return bool(inside.all())

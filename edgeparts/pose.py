@@ -527,7 +527,7 @@ def _surface_gap(offsets: np.ndarray, directions: np.ndarray, axial: bool) -> np
 
 
 def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """camera2world (4, 4) of a camera at ``eye`` looking at ``target`` (OpenCV axes)."""
+    """cam2world (4, 4) of a camera at ``eye`` looking at ``target`` (OpenCV axes)."""
     z = target - eye
     z = z / max(float(np.linalg.norm(z)), 1e-12)
     up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])

@@ -170,7 +170,7 @@ def random_camera(
 
     Returns
     -------
-    camera2world : ndarray of shape (4, 4)
+    cam2world : ndarray of shape (4, 4)
 
     Raises
     ------
@@ -206,16 +206,16 @@ def random_camera(
     x = np.cross(z, [0.0, 0.0, 1.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
-    camera2world = np.eye(4)
-    camera2world[:3, :3] = np.stack([x, y, z], axis=1)
-    camera2world[:3, 3] = goal + dist * offset
-    return camera2world
+    cam2world = np.eye(4)
+    cam2world[:3, :3] = np.stack([x, y, z], axis=1)
+    cam2world[:3, 3] = goal + dist * offset
+    return cam2world
 
 
 def visible_points(
     positions: ArrayLike,
     normals: ArrayLike,
-    camera2world: ArrayLike,
+    cam2world: ArrayLike,
     *,
     pixel_size: float = _PIXEL_SIZE,
     depth_tolerance: float = _DEPTH_TOLERANCE,
@@ -257,7 +257,7 @@ def visible_points(
     positions : array_like of shape (n, 3), metres, world frame
     normals : array_like of shape (n, 3)
         Outward unit normals, world frame.
-    camera2world : array_like of shape (4, 4)
+    cam2world : array_like of shape (4, 4)
         Camera pose, OpenCV optical frame (z forward, x right, y down).
     pixel_size : float, radians
         Angular size of a z-buffer pixel, > 0 (default 0.003: 1.8 mm at 0.6 m).
@@ -272,7 +272,7 @@ def visible_points(
     Raises
     ------
     InputError
-        On bad shapes, non-finite values, non-unit normals, a non-rigid ``camera2world`` or
+        On bad shapes, non-finite values, non-unit normals, a non-rigid ``cam2world`` or
         bad ``pixel_size`` / ``depth_tolerance``.
     """
     p = geometry.check_positions(positions, name="positions")
@@ -280,7 +280,7 @@ def visible_points(
     if len(nrm) != len(p):
         msg = f"Expected as many normals as positions, got {len(nrm)} and {len(p)}."
         raise InputError(msg)
-    cam2world = _check_transform("camera2world", camera2world)
+    cam2world = _check_transform("cam2world", cam2world)
     pixel = geometry.check_scalar("pixel_size", pixel_size, "radians")
     tolerance = geometry.check_scalar("depth_tolerance", depth_tolerance, "metres", allow_zero=True)
 
@@ -421,7 +421,7 @@ class Scene:
         Outward surface normals (noisy).
     object2world : ndarray of shape (4, 4)
         The true pose: maps the object frame of :func:`sample_object` to the world.
-    camera2world : ndarray of shape (4, 4) or None
+    cam2world : ndarray of shape (4, 4) or None
         The camera of a partial view (OpenCV optical frame); None for ``"full"``.
     n_object_points, n_clutter_points : int
     object_name : SceneObject
@@ -431,7 +431,7 @@ class Scene:
     positions: FloatArray
     normals: FloatArray
     object2world: FloatArray
-    camera2world: FloatArray | None
+    cam2world: FloatArray | None
     n_object_points: int
     n_clutter_points: int
     object_name: SceneObject
@@ -440,8 +440,8 @@ class Scene:
     def __post_init__(self) -> None:
         for name in ("positions", "normals", "object2world"):
             object.__setattr__(self, name, _readonly(getattr(self, name)))
-        if self.camera2world is not None:
-            object.__setattr__(self, "camera2world", _readonly(self.camera2world))
+        if self.cam2world is not None:
+            object.__setattr__(self, "cam2world", _readonly(self.cam2world))
         if len(self.positions) != self.n_object_points + self.n_clutter_points:
             msg = (
                 f"Expected {self.n_object_points} + {self.n_clutter_points} points, "
@@ -551,8 +551,8 @@ def make_scene(
         m = len(p_obj)
         target = p_obj.mean(axis=0)
         for _ in range(_MAX_CAMERA_DRAWS):
-            camera2world = random_camera(rng, target=target)
-            seen = visible_points(p_all, n_all, camera2world)
+            cam2world = random_camera(rng, target=target)
+            seen = visible_points(p_all, n_all, cam2world)
             seen_obj, seen_tab = seen[:m], seen[m:]
             if on_handle is None:
                 break
@@ -573,7 +573,7 @@ def make_scene(
     keep_tab = rng.choice(np.flatnonzero(seen_tab), n_keep_tab, replace=False) + m
     keep = np.concatenate([keep_obj, keep_tab])
     p, n = perturb(p_all[keep], n_all[keep], rng, position_noise=sigma_p, angle_noise=sigma_a)
-    return Scene(p, n, object2world, camera2world, n_keep_obj, n_keep_tab, name, mode)
+    return Scene(p, n, object2world, cam2world, n_keep_obj, n_keep_tab, name, mode)
 
 
 # --------------------------------------------------------------------------- metrics

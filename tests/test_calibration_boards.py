@@ -26,11 +26,11 @@ def pose(rvec, t):
     return out
 
 
-def project(board, board2camera, camera=CAMERA):
+def project(board, board2cam, camera=CAMERA):
     import cv2
 
-    rvec, _ = cv2.Rodrigues(board2camera[:3, :3])
-    uv, _ = cv2.projectPoints(board.object_points, rvec, board2camera[:3, 3], camera.K, camera.D)
+    rvec, _ = cv2.Rodrigues(board2cam[:3, :3])
+    uv, _ = cv2.projectPoints(board.object_points, rvec, board2cam[:3, 3], camera.K, camera.D)
     return uv.reshape(-1, 2)
 
 
@@ -87,11 +87,11 @@ def views():
 
 @pytest.mark.parametrize("detector", list(Detector))
 def test_detection_is_subpixel_and_in_the_board_frame(views, detector):
-    for board2camera, image in views:
+    for board2cam, image in views:
         corners = detect_corners(image, BOARD, detector=detector)
         assert corners is not None
         assert corners.shape == (54, 2)
-        err = np.linalg.norm(corners - project(BOARD, board2camera), axis=1)
+        err = np.linalg.norm(corners - project(BOARD, board2cam), axis=1)
         # Same order as the board frame whatever the view (else errors of tens of pixels).
         assert err.max() < 0.05
         assert np.sqrt((err**2).mean()) < 0.02
@@ -104,8 +104,8 @@ def test_detection_returns_none_without_a_board(views):
 
 
 def test_canonical_order_undoes_reversal_and_mirroring(views):
-    board2camera, image = views[0]
-    truth = project(BOARD, board2camera)
+    board2cam, image = views[0]
+    truth = project(BOARD, board2cam)
     grid = truth.reshape(6, 9, 2)
     variants = {
         "reversed": truth[::-1],
@@ -132,8 +132,8 @@ def test_symmetric_board_falls_back_to_image_position():
 
 
 def test_refine_corners_converges_from_a_nearby_start(views):
-    board2camera, image = views[0]
-    truth = project(BOARD, board2camera)
+    board2cam, image = views[0]
+    truth = project(BOARD, board2cam)
     rng = np.random.default_rng(0)
     start = truth + rng.uniform(-0.7, 0.7, truth.shape)
     refined = refine_corners(image, start, BOARD)
@@ -146,10 +146,10 @@ def test_raw_opencv_orders_need_the_fix(views):
     import cv2
 
     changed = 0
-    for board2camera, image in views:
+    for board2cam, image in views:
         found, raw = cv2.findChessboardCornersSB(image, BOARD.pattern_size)
         assert found
         fixed, changes = canonical_corner_order(raw.reshape(-1, 2), BOARD, image)
         changed += bool(changes)
-        assert np.linalg.norm(fixed - project(BOARD, board2camera), axis=1).max() < 0.5
+        assert np.linalg.norm(fixed - project(BOARD, board2cam), axis=1).max() < 0.5
     assert changed >= 1  # sb returns these views reversed

@@ -46,7 +46,7 @@ def errors(T_est, T_true):
 
 @pytest.fixture(scope="module")
 def scene():
-    """Eye-in-hand: known camera2gripper X, a board fixed in the base, views that see it."""
+    """Eye-in-hand: known cam2gripper X, a board fixed in the base, views that see it."""
     rng = np.random.default_rng(7)
     X = transform_from_pq(np.array([0.03, -0.05, 0.08]), random_quaternions(1, rng)[0])
     board2base = transform_from_pq(np.array([0.6, 0.1, 0.0]), random_quaternions(1, rng)[0])
@@ -72,11 +72,11 @@ def test_exact_poses_give_x_exactly(scene, method):
 
 @pytest.mark.parametrize("method", ["tsai", "park", "horaud", "daniilidis"])
 def test_rendered_boards_recover_x(scene, method):
-    board2camera, rms = board_poses(scene["corners"], BOARD, CAMERA)
-    assert board2camera.shape == (N_VIEWS, 4, 4)
+    board2cam, rms = board_poses(scene["corners"], BOARD, CAMERA)
+    assert board2cam.shape == (N_VIEWS, 4, 4)
     assert rms.max() < 0.05
-    np.testing.assert_allclose(board2camera[:, :3, 3], scene["C"][:, :3, 3], atol=1e-4)
-    result = calibrate_hand_eye(scene["G"], board2camera, method=method)
+    np.testing.assert_allclose(board2cam[:, :3, 3], scene["C"][:, :3, 3], atol=1e-4)
+    result = calibrate_hand_eye(scene["G"], board2cam, method=method)
     t_err, r_err = errors(result.transform, scene["X"])
     assert t_err < 0.5e-3
     assert r_err < 0.05
@@ -86,11 +86,11 @@ def test_rendered_boards_recover_x(scene, method):
 
 def test_eye_to_hand(scene):
     rng = np.random.default_rng(11)
-    Y = transform_from_pq(np.array([1.0, 0.2, 0.5]), random_quaternions(1, rng)[0])  # camera2base
+    Y = transform_from_pq(np.array([1.0, 0.2, 0.5]), random_quaternions(1, rng)[0])  # cam2base
     Z = transform_from_pq(np.array([0.0, 0.0, 0.1]), random_quaternions(1, rng)[0])  # board2gripper
     G = Y @ scene["C"] @ invert_transforms(Z)
-    board2camera, _ = board_poses(scene["corners"], BOARD, CAMERA)
-    result = calibrate_hand_eye(G, board2camera, setup="eye-to-hand", method="park")
+    board2cam, _ = board_poses(scene["corners"], BOARD, CAMERA)
+    result = calibrate_hand_eye(G, board2cam, setup="eye-to-hand", method="park")
     t_err, r_err = errors(result.transform, Y)
     assert t_err < 0.5e-3
     assert r_err < 0.05

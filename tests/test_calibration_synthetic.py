@@ -28,9 +28,9 @@ def pose(rvec, t):
     return out
 
 
-def project(board, board2camera, camera):
-    rvec, _ = cv2.Rodrigues(board2camera[:3, :3])
-    uv, _ = cv2.projectPoints(board.object_points, rvec, board2camera[:3, 3], camera.K, camera.D)
+def project(board, board2cam, camera):
+    rvec, _ = cv2.Rodrigues(board2cam[:3, :3])
+    uv, _ = cv2.projectPoints(board.object_points, rvec, board2cam[:3, 3], camera.K, camera.D)
     return uv.reshape(-1, 2)
 
 
@@ -61,16 +61,16 @@ def test_shapes_and_dtype():
 
 
 @pytest.mark.parametrize(
-    ("camera", "board2camera"),
+    ("camera", "board2cam"),
     [
         (LEFT, pose([0.2, -0.3, 0.1], [-0.1234, -0.0756, 0.5])),
         (RIGHT, pose([-0.4, 0.3, 2.5], [0.11, 0.05, 0.45])),
         (CameraInfo(640, 480, K), pose([0.5, 0.1, -0.3], [-0.1, -0.06, 0.55])),
     ],
 )
-def test_rendered_corners_sit_on_projected_corners(camera, board2camera):
-    image = render_board(camera, BOARD, board2camera)
-    truth = project(BOARD, board2camera, camera)
+def test_rendered_corners_sit_on_projected_corners(camera, board2cam):
+    image = render_board(camera, BOARD, board2cam)
+    truth = project(BOARD, board2cam, camera)
     found = np.array([symmetry_centre(image, c) for c in truth[::4]])
     err = np.linalg.norm(found - truth[::4], axis=1)
     assert err.max() < 0.02
@@ -120,7 +120,7 @@ def test_render_rejects_bad_inputs():
     p = pose([0.0, 0.0, 0.0], [-0.12, -0.075, 0.5])
     bad = p.copy()
     bad[:3, :3] *= 2
-    with pytest.raises(InputError, match="board2camera"):
+    with pytest.raises(InputError, match="board2cam"):
         render_board(LEFT, BOARD, bad)
     with pytest.raises(InputError, match="supersample"):
         render_board(LEFT, BOARD, p, supersample=0)
@@ -162,5 +162,5 @@ def test_random_poses_fail_clearly_when_impossible():
         )
     with pytest.raises(InputError, match="tilt"):
         random_board_poses(3, np.random.default_rng(0), BOARD, [LEFT], tilt=(0.5, 0.2))
-    with pytest.raises(InputError, match="one ref2camera"):
+    with pytest.raises(InputError, match="one ref2cam"):
         random_board_poses(3, np.random.default_rng(0), BOARD, [LEFT, RIGHT], np.eye(4)[None])

@@ -211,7 +211,7 @@ def test_a_partial_view_with_its_viewpoint_recovers_the_mug():
     observed = OrientedPointDensity(0.004, 0.3, symmetry="directed").fit(
         scene.positions, scene.normals
     )
-    result = align(model, observed, rng=align_rng, viewpoint=scene.camera2world[:3, 3])
+    result = align(model, observed, rng=align_rng, viewpoint=scene.cam2world[:3, 3])
     add, rot = errors(result.best_pose, scene.object2world, mp)
     assert add < 0.003
     assert rot < 3.0

@@ -40,7 +40,7 @@ def _rng(seed: int = 0) -> np.random.Generator:
 
 
 def look_at(target, *, elevation: float, azimuth: float, distance: float = 0.6) -> np.ndarray:
-    """camera2world looking at ``target`` (OpenCV frame), built from the look-at formula."""
+    """cam2world looking at ``target`` (OpenCV frame), built from the look-at formula."""
     target = np.asarray(target, dtype=float)
     ce, se, ca, sa = math.cos(elevation), math.sin(elevation), math.cos(azimuth), math.sin(azimuth)
     centre = target + distance * np.array([ce * ca, ce * sa, se])
@@ -54,7 +54,7 @@ def look_at(target, *, elevation: float, azimuth: float, distance: float = 0.6) 
 
 
 def straight_down(centre) -> np.ndarray:
-    """camera2world at ``centre`` looking along world -z."""
+    """cam2world at ``centre`` looking along world -z."""
     out = np.eye(4)
     out[:3, :3] = np.column_stack([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
     out[:3, 3] = centre
@@ -80,13 +80,13 @@ def inside_bracket(q: np.ndarray, margin: float) -> np.ndarray:
     return box | boss | pin
 
 
-def ray_marched_visibility(p, n, camera2world, inside, *, step=0.0002, reach=0.2):
+def ray_marched_visibility(p, n, cam2world, inside, *, step=0.0002, reach=0.2):
     """Exact-ish visibility: facing the camera and no solid material on the way to it.
 
     March from each point towards the camera in ``step`` metres over ``reach`` metres (the
     objects are smaller), testing for material 0.2 mm inside the surface.
     """
-    c = camera2world[:3, 3]
+    c = cam2world[:3, 3]
     facing = np.einsum("ij,ij->i", n, c - p) > 0
     out = np.zeros(len(p), dtype=bool)
     ts = np.arange(0.0004, reach, step)
@@ -332,8 +332,8 @@ def test_visible_points_hides_the_table_under_the_object_from_above():
         ((np.zeros((4, 2)), np.zeros((4, 3)), np.eye(4)), {}, "positions"),
         ((np.zeros((4, 3)), np.ones((4, 3)), np.eye(4)), {}, "normals"),
         ((np.zeros((4, 3)), np.tile([0, 0, 1.0], (3, 1)), np.eye(4)), {}, "as many normals"),
-        ((np.zeros((4, 3)), np.tile([0, 0, 1.0], (4, 1)), np.eye(3)), {}, "camera2world"),
-        ((np.zeros((4, 3)), np.tile([0, 0, 1.0], (4, 1)), 2 * np.eye(4)), {}, "camera2world"),
+        ((np.zeros((4, 3)), np.tile([0, 0, 1.0], (4, 1)), np.eye(3)), {}, "cam2world"),
+        ((np.zeros((4, 3)), np.tile([0, 0, 1.0], (4, 1)), 2 * np.eye(4)), {}, "cam2world"),
         ((np.zeros((4, 3)), np.tile([0, 0, 1.0], (4, 1)), np.eye(4)), {"pixel_size": 0}, "pixel"),
         (
             (np.zeros((4, 3)), np.tile([0, 0, 1.0], (4, 1)), np.eye(4)),
@@ -402,10 +402,10 @@ def test_make_scene_shapes_and_counts(scenes, name, setting):
     assert scene.object_mask.sum() == scene.n_object_points
     assert scene.object2world.shape == (4, 4)
     if setting == "full":
-        assert scene.camera2world is None
+        assert scene.cam2world is None
     else:
-        assert scene.camera2world is not None
-        assert scene.camera2world.shape == (4, 4)
+        assert scene.cam2world is not None
+        assert scene.cam2world.shape == (4, 4)
     if setting == "partial+table":
         assert 100 < scene.n_object_points < 1500
         assert scene.n_clutter_points > 500
@@ -423,7 +423,7 @@ def test_make_scene_is_deterministic_for_a_seed():
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.normals, b.normals)
     np.testing.assert_array_equal(a.object2world, b.object2world)
-    np.testing.assert_array_equal(a.camera2world, b.camera2world)
+    np.testing.assert_array_equal(a.cam2world, b.cam2world)
     assert not np.array_equal(a.object2world, c.object2world)
 
 
@@ -460,8 +460,8 @@ def test_make_scene_true_pose_maps_the_model_onto_the_noiseless_scene(name, sett
 
 def test_make_scene_partial_points_face_the_camera():
     scene = make_scene("bracket", "partial", _rng(17), n_points=1000, angle_noise=0.0)
-    assert scene.camera2world is not None
-    to_camera = scene.camera2world[:3, 3] - scene.positions
+    assert scene.cam2world is not None
+    to_camera = scene.cam2world[:3, 3] - scene.positions
     assert np.all(np.einsum("ij,ij->i", scene.normals, to_camera) > 0)
 
 

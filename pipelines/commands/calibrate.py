@@ -67,8 +67,8 @@ HAND_EYE_DOC = """Calibrate a hand-eye transform from checkerboard images and ro
 --poses is a CSV file with a header: a column `image` (image file name) or `stamp_ns` (int
 nanoseconds; image files are then named <stamp_ns>.png), then x y z (metres) and qw qx qy
 qz of gripper2base, the gripper pose in the robot's base frame. Board poses come from
-solvePnP with --camera-info; writes OUT/hand_eye.json with camera2gripper (--eye-in-hand,
-default) or camera2base (--eye-to-hand). It is written only when everything succeeded; a
+solvePnP with --camera-info; writes OUT/hand_eye.json with cam2gripper (--eye-in-hand,
+default) or cam2base (--eye-to-hand). It is written only when everything succeeded; a
 folder already holding it needs --force.
 
 Example:
@@ -115,9 +115,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     he.add_argument("--camera-info", required=True, type=Path, help="ROS camera_info YAML")
     side = he.add_mutually_exclusive_group()
     side.add_argument("--eye-in-hand", dest="setup", action="store_const", const="eye-in-hand",
-                      help="camera on the gripper: estimate camera2gripper (default)")  # fmt: skip
+                      help="camera on the gripper: estimate cam2gripper (default)")  # fmt: skip
     side.add_argument("--eye-to-hand", dest="setup", action="store_const", const="eye-to-hand",
-                      help="fixed camera, board on the gripper: estimate camera2base")  # fmt: skip
+                      help="fixed camera, board on the gripper: estimate cam2base")  # fmt: skip
     he.set_defaults(setup="eye-in-hand")
     he.add_argument("--method", choices=[m.value for m in HandEyeMethod], default="tsai",
                     help="cv2.calibrateHandEye solver")  # fmt: skip
@@ -496,9 +496,9 @@ def _run_hand_eye(args: argparse.Namespace, console: Console) -> int:
         )
         raise InputError(msg)
     views.sort(key=lambda v: v[0])  # the robot's order (rows of --poses)
-    board2camera, pnp_rms = board_poses(np.stack([v[2] for v in views]), board, camera)
+    board2cam, pnp_rms = board_poses(np.stack([v[2] for v in views]), board, camera)
     gripper2base = poses.gripper2base[[v[0] for v in views]]
-    result = calibrate_hand_eye(gripper2base, board2camera, setup=args.setup, method=args.method)
+    result = calibrate_hand_eye(gripper2base, board2cam, setup=args.setup, method=args.method)
     parameters = {
         "poses": str(args.poses), "images": args.images, "camera_info": str(args.camera_info),
         "board": args.board, "square_m": args.square, "setup": args.setup,
