@@ -269,8 +269,8 @@ class HandEyeCalibration:
 
     @property
     def transform_name(self) -> str:
-        """``camera2gripper`` or ``camera2base``."""
-        return "camera2gripper" if self.setup is HandEyeSetup.EYE_IN_HAND else "camera2base"
+        """``cam2gripper`` or ``cam2base``."""
+        return "cam2gripper" if self.setup is HandEyeSetup.EYE_IN_HAND else "cam2base"
 
     @property
     def fixed_frame(self) -> str:
@@ -434,7 +434,7 @@ def hand_eye_report(
     ]
     return {
         "schema": "edgeparts.hand_eye_calibration",
-        "version": 1,
+        "version": 2,
         "setup": result.setup.value,
         "method": result.method.value,
         "transform": {

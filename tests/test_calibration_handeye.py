@@ -63,7 +63,7 @@ def test_exact_poses_give_x_exactly(scene, method):
     t_err, r_err = errors(result.transform, scene["X"])
     assert t_err < 1e-6
     assert r_err < 1e-5
-    assert result.transform_name == "camera2gripper"
+    assert result.transform_name == "cam2gripper"
     assert result.fixed_frame == "base"
     assert result.motion_residuals.shape == (N_VIEWS - 1, 2)
     assert result.motion_residuals.max() < 1e-6
@@ -94,7 +94,7 @@ def test_eye_to_hand(scene):
     t_err, r_err = errors(result.transform, Y)
     assert t_err < 0.5e-3
     assert r_err < 0.05
-    assert result.transform_name == "camera2base"
+    assert result.transform_name == "cam2base"
     assert result.fixed_frame == "gripper"
     assert errors(result.board2fixed, Z)[0] < 0.5e-3
 
@@ -224,7 +224,8 @@ def test_command_writes_hand_eye_json(recording, scene, capsys):
     t_err, r_err = errors(T, scene["X"])
     assert t_err < 0.5e-3
     assert r_err < 0.05
-    assert report["transform"]["name"] == "camera2gripper"
+    assert report["transform"]["name"] == "cam2gripper"
+    assert (report["schema"], report["version"]) == ("edgeparts.hand_eye_calibration", 2)
     assert report["setup"] == "eye-in-hand"
     np.testing.assert_allclose(
         transform_from_pq(
@@ -242,7 +243,7 @@ def test_command_writes_hand_eye_json(recording, scene, capsys):
     (rejected,) = report["images_rejected"]
     assert rejected["image"].endswith("unposed.png")
     assert "no robot pose" in rejected["reason"]
-    assert "camera2gripper" in capsys.readouterr().out
+    assert "cam2gripper" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
