@@ -87,7 +87,7 @@ def _write_sample(
     stamps = 1000 * MS + np.arange(n_frames) * 100 * MS
     images = [(_image(kind, rng), _image(kind, rng)) for _ in stamps]
     cam2base = _transforms(rng, n_frames)
-    hand2cam = _transforms(rng, 1)[0]
+    gripper2cam = _transforms(rng, 1)[0]
     joints = rng.normal(size=(n_frames, 3))
     trials = [
         Trial(t.trial_id, t.object_id, t.success, t.quality, t.gripper_frame,
@@ -97,7 +97,7 @@ def _write_sample(
     with RecordingWriter(
         path, image_format=image_format, outcome_format=outcome_format, **writer_kwargs
     ) as w:
-        w.write_tf(int(stamps[0]), "cam", "hand", hand2cam, static=True)
+        w.write_tf(int(stamps[0]), "cam", "hand", gripper2cam, static=True)
         w.write_tf(stamps, "base_link", "cam", cam2base)
         for k, s in enumerate(stamps):
             s = int(s)
@@ -112,7 +112,7 @@ def _write_sample(
         "stamps": stamps,
         "images": images,
         "cam2base": cam2base,
-        "hand2cam": hand2cam,
+        "gripper2cam": gripper2cam,
         "joints": joints,
         "trials": trials,
     }
@@ -154,7 +154,7 @@ def test_round_trip(tmp_path, storage, kind):
         # tf: dynamic + static, composed.
         buf = rec.tf_buffer()
         for k, s in enumerate(truth["stamps"]):
-            expected = truth["cam2base"][k] @ truth["hand2cam"]
+            expected = truth["cam2base"][k] @ truth["gripper2cam"]
             np.testing.assert_allclose(buf.lookup("base_link", "hand", int(s)), expected, atol=1e-9)
         # joint states.
         js = rec.joint_states()
