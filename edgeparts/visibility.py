@@ -27,7 +27,7 @@ _MAX_FIELD_OF_VIEW = math.tan(math.radians(80.0))  # |x/z| and |y/z| beyond this
 def visible_points(
     positions: ArrayLike,
     normals: ArrayLike,
-    camera2world: ArrayLike,
+    cam2world: ArrayLike,
     *,
     pixel_size: float = PIXEL_SIZE,
     depth_tolerance: float = DEPTH_TOLERANCE,
@@ -69,7 +69,7 @@ def visible_points(
     positions : array_like of shape (n, 3), metres, world frame
     normals : array_like of shape (n, 3)
         Outward unit normals, world frame.
-    camera2world : array_like of shape (4, 4)
+    cam2world : array_like of shape (4, 4)
         Camera pose, OpenCV optical frame (z forward, x right, y down).
     pixel_size : float, radians
         Angular size of a z-buffer pixel, > 0 (default 0.003: 1.8 mm at 0.6 m).
@@ -84,7 +84,7 @@ def visible_points(
     Raises
     ------
     InputError
-        On bad shapes, non-finite values, non-unit normals, a non-rigid ``camera2world`` or
+        On bad shapes, non-finite values, non-unit normals, a non-rigid ``cam2world`` or
         bad ``pixel_size`` / ``depth_tolerance``.
     """
     p = geometry.check_positions(positions, name="positions")
@@ -92,7 +92,7 @@ def visible_points(
     if len(nrm) != len(p):
         msg = f"Expected as many normals as positions, got {len(nrm)} and {len(p)}."
         raise InputError(msg)
-    cam2world = geometry.check_transform(camera2world, "camera2world")
+    cam2world = geometry.check_transform(cam2world, "cam2world")
     pixel = geometry.check_scalar("pixel_size", pixel_size, "radians")
     tolerance = geometry.check_scalar("depth_tolerance", depth_tolerance, "metres", allow_zero=True)
 

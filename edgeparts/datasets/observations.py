@@ -154,7 +154,7 @@ def random_camera(
 
     Returns
     -------
-    camera2world : ndarray of shape (4, 4)
+    cam2world : ndarray of shape (4, 4)
 
     Raises
     ------
@@ -190,10 +190,10 @@ def random_camera(
     x = np.cross(z, [0.0, 0.0, 1.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
-    camera2world = np.eye(4)
-    camera2world[:3, :3] = np.stack([x, y, z], axis=1)
-    camera2world[:3, 3] = goal + dist * offset
-    return camera2world
+    cam2world = np.eye(4)
+    cam2world[:3, :3] = np.stack([x, y, z], axis=1)
+    cam2world[:3, 3] = goal + dist * offset
+    return cam2world
 
 
 # --------------------------------------------------------------------------- sampling
@@ -295,7 +295,7 @@ class Scene:
         Outward surface normals (noisy).
     object2world : ndarray of shape (4, 4)
         The true pose: maps the object frame of :func:`sample_object` to the world.
-    camera2world : ndarray of shape (4, 4) or None
+    cam2world : ndarray of shape (4, 4) or None
         The camera of a partial view (OpenCV optical frame); None for ``"full"``.
     n_object_points, n_clutter_points : int
     object_name : SceneObject
@@ -305,7 +305,7 @@ class Scene:
     positions: FloatArray
     normals: FloatArray
     object2world: FloatArray
-    camera2world: FloatArray | None
+    cam2world: FloatArray | None
     n_object_points: int
     n_clutter_points: int
     object_name: SceneObject
@@ -314,8 +314,8 @@ class Scene:
     def __post_init__(self) -> None:
         for name in ("positions", "normals", "object2world"):
             object.__setattr__(self, name, _readonly(getattr(self, name)))
-        if self.camera2world is not None:
-            object.__setattr__(self, "camera2world", _readonly(self.camera2world))
+        if self.cam2world is not None:
+            object.__setattr__(self, "cam2world", _readonly(self.cam2world))
         if len(self.positions) != self.n_object_points + self.n_clutter_points:
             msg = (
                 f"Expected {self.n_object_points} + {self.n_clutter_points} points, "
@@ -425,8 +425,8 @@ def make_scene(
         m = len(p_obj)
         target = p_obj.mean(axis=0)
         for _ in range(_MAX_CAMERA_DRAWS):
-            camera2world = random_camera(rng, target=target)
-            seen = visible_points(p_all, n_all, camera2world)
+            cam2world = random_camera(rng, target=target)
+            seen = visible_points(p_all, n_all, cam2world)
             seen_obj, seen_tab = seen[:m], seen[m:]
             if on_handle is None:
                 break
@@ -447,7 +447,7 @@ def make_scene(
     keep_tab = rng.choice(np.flatnonzero(seen_tab), n_keep_tab, replace=False) + m
     keep = np.concatenate([keep_obj, keep_tab])
     p, n = perturb(p_all[keep], n_all[keep], rng, position_noise=sigma_p, angle_noise=sigma_a)
-    return Scene(p, n, object2world, camera2world, n_keep_obj, n_keep_tab, name, mode)
+    return Scene(p, n, object2world, cam2world, n_keep_obj, n_keep_tab, name, mode)
 
 
 # --------------------------------------------------------------------------- metrics
