@@ -92,7 +92,7 @@ def test_package_dirs_map_to_the_namespace():
 
 
 # The core's module families are packages whose __init__ is the API (STYLE.md, "Packages").
-CORE_PACKAGES = ("bags", "camera", "edges", "io", "pose", "viz")
+CORE_PACKAGES = ("bags", "camera", "edges", "io", "parallel", "pose", "viz")
 
 
 def test_core_families_are_packages():
