@@ -51,6 +51,7 @@ _SUBMODULES = (
     "parts",
     "pose",
     "ppf",
+    "progress",
     "scenes",
     "synthetic",
     "testbed",
