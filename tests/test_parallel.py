@@ -19,6 +19,7 @@ import pytest
 
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.parallel import ResultStore, run_tasks, task_seeds
+from edgeparts.progress import use_progress
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -276,6 +277,43 @@ def test_progress_bar_counts_skipped_tasks_as_done(monkeypatch, capsys):
     assert "8/8" in text
     assert "\n" not in text.rstrip("\n")  # one line, redrawn with carriage returns
     assert capsys.readouterr().out == ""
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_bar_comes_from_the_progress_factory_and_lives_in_the_caller(workers):
+    # Made once, here, by edgeparts.progress's current factory, and advanced here as each
+    # result is delivered: the workers make no bar.
+    made = []
+
+    class Bar:
+        def __init__(self, **kwargs):
+            self.kwargs, self.updates, self.closed = kwargs, 0, False
+            self.thread = threading.get_ident()
+            made.append(self)
+
+        def update(self, n=1):
+            assert threading.get_ident() == self.thread
+            self.updates += n
+
+        def close(self):
+            self.closed = True
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc_info):
+            self.close()
+
+    seeds = task_seeds(1, 8)
+    with use_progress(Bar):
+        run_tasks(draw, TASKS, shared=SHARED, seeds=seeds, skip={0, 1, 2}, workers=workers)
+        assert made == []  # no description, no bar
+        run_tasks(
+            draw, TASKS, shared=SHARED, seeds=seeds, skip={0, 1, 2}, workers=workers, progress="p"
+        )
+    [bar] = made
+    assert bar.kwargs == {"total": 8, "desc": "p", "unit": "task", "initial": 3}
+    assert (bar.updates, bar.closed) == (5, True)
 
 
 # --- run_tasks: errors and interruptions ------------------------------------------------

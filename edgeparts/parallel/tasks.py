@@ -8,10 +8,8 @@ index, never on the backend (:mod:`edgeparts.parallel.backends`) or the number o
 
 from __future__ import annotations
 
-import contextlib
 import os
-import sys
-from collections.abc import Callable, Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Sequence
 from typing import TYPE_CHECKING, Any, TypeGuard, TypeVar
 
 import numpy as np
@@ -19,6 +17,7 @@ import numpy as np
 from edgeparts.errors import InputError
 from edgeparts.parallel.backends import _run_dask, _run_pool, _run_serial
 from edgeparts.parallel.scheduler import check_scheduler
+from edgeparts.progress import progress_bar
 
 if TYPE_CHECKING:
     from distributed import Client
@@ -106,8 +105,9 @@ def run_tasks(
         ``on_result(index, result)``, called in this process as each task finishes, in the
         order they finish; e.g. :meth:`ResultStore.write` to checkpoint it.
     progress : str, optional
-        If given, a one-line tqdm progress bar with this description on stderr (tqdm turns
-        it off when stderr is not a terminal); skipped tasks count as done.
+        If given, a progress bar with this description, made here (not in the workers) by
+        :func:`edgeparts.progress.progress_bar`: by default a one-line tqdm bar on stderr,
+        which tqdm turns off when stderr is not a terminal. Skipped tasks count as done.
     skip : collection of int, default ()
         Indices not to run, e.g. :meth:`ResultStore.completed` of an interrupted run.
     connect_timeout : float, default 10.0
@@ -142,13 +142,13 @@ def run_tasks(
         raise InputError(msg)
     todo = [i for i in range(n) if i not in done]
     results: dict[int, R] = {}
-    with _progress_bar(progress, n, n - len(todo)) as advance:
+    with progress_bar(n, progress, "task", initial=n - len(todo)) as bar:
 
         def deliver(index: int, result: R) -> None:
             results[index] = result
             if on_result is not None:
                 on_result(index, result)
-            advance()
+            bar.update(1)
 
         if scheduler is not None:
             _run_dask(
@@ -195,27 +195,3 @@ def _check_skip(skip: Collection[int], n: int) -> set[int]:
             raise InputError(msg)
         done.add(int(index))
     return done
-
-
-@contextlib.contextmanager
-def _progress_bar(
-    description: str | None, total: int, initial: int
-) -> Iterator[Callable[[], None]]:
-    if description is None:
-        yield lambda: None
-        return
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=total,
-        initial=initial,
-        desc=description,
-        unit="task",
-        file=sys.stderr,
-        disable=None,
-        dynamic_ncols=True,
-    )
-    try:
-        yield lambda: bar.update(1)
-    finally:
-        bar.close()

@@ -4,7 +4,6 @@ grasp and publish, in the recording's timeline (see that module's docstring)."""
 from __future__ import annotations
 
 import math
-import sys
 from typing import Any
 
 import numpy as np
@@ -12,6 +11,7 @@ import numpy as np
 from edgeparts.bags import RecordingConfig, RecordingWriter, Trial
 from edgeparts.camera import CameraInfo
 from edgeparts.geometry import invert_transforms
+from edgeparts.progress import progress_bar
 from edgeparts.sim.objects import OBJECTS
 from edgeparts.sim.recorder.robot import (
     JOINT_NAMES,
@@ -52,25 +52,6 @@ def cameras(rig: StereoRender) -> tuple[CameraInfo, CameraInfo]:
     left = CameraInfo(rig.width, rig.height, K, P=P_left, name="stereo_left")
     right = CameraInfo(rig.width, rig.height, K, P=P_right, name="stereo_right")
     return left, right
-
-
-class _Bar:
-    """A tqdm bar on stderr when ``desc`` is given, else nothing."""
-
-    def __init__(self, desc: str | None, total: int) -> None:
-        self._bar = None
-        if desc is not None:
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=total, desc=desc, unit="view", file=sys.stderr, disable=None)
-
-    def update(self) -> None:
-        if self._bar is not None:
-            self._bar.update(1)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
 
 
 def _stack(items: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
@@ -114,7 +95,7 @@ def simulate(
     tracks: dict[str, list[Any]] = {
         k: [] for k in ("stamp", "view", "true", "meas", "dp", "dr", "out")
     }
-    bar = _Bar(progress, s.n_survey + s.n_trials)
+    bar = progress_bar(s.n_survey + s.n_trials, progress, "view")
 
     def head_at(stamps: list[int], head2base: np.ndarray) -> None:
         w.write_tf(
