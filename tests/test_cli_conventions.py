@@ -464,10 +464,10 @@ def test_progress_lines_reach_stderr_when_it_is_not_a_terminal(tmp_path, capsys,
 
 
 def test_log_progress_prints_plain_lines_and_a_last_one(monkeypatch):
-    lines_class, _ = common._progress_classes()
     monkeypatch.setenv(common.PROGRESS_INTERVAL_VARIABLE, "0")
     stream = stdio.StringIO()  # not a terminal
-    bar = lines_class(total=3, desc="things", unit="thing", file=stream, disable=None)
+    monkeypatch.setattr(sys, "stderr", stream)
+    bar = common.log_progress(total=3, desc="things", unit="thing")
     for _ in range(3):
         bar.update(1)
     bar.close()
@@ -476,10 +476,27 @@ def test_log_progress_prints_plain_lines_and_a_last_one(monkeypatch):
     assert [line.split(" (")[0] for line in lines[:-1]] == [f"things: {n}/3" for n in range(4)]
     monkeypatch.setenv(common.PROGRESS_INTERVAL_VARIABLE, "3600")
     stream = stdio.StringIO()
-    bar = lines_class(total=3, desc="things", file=stream, disable=None)
-    bar.update(3)
-    bar.close()
+    monkeypatch.setattr(sys, "stderr", stream)
+    with common.log_progress(total=3, desc="things", unit="it") as bar:
+        bar.update(3)
     assert stream.getvalue() == ""  # shorter than the interval: no line at all
+
+
+def test_commands_set_the_progress_factory_of_the_library_and_restore_it():
+    # While a command runs, the library's bars (edgeparts.progress) follow the CLI's
+    # convention; tqdm itself is left alone, and the default comes back after.
+    import tqdm
+
+    from edgeparts import progress
+
+    original = tqdm.tqdm
+    for quiet, expected in ((False, common._log_progress_class()), (True, progress.SilentProgress)):
+        with common.progress_output(quiet=quiet):
+            with progress.progress_bar(2, "inside", "thing") as bar:
+                assert type(bar) is expected
+            assert tqdm.tqdm is original
+    with progress.progress_bar(1, "after", "thing") as bar:
+        assert type(bar) is original
 
 
 # ------------------------------------------------------------------------ help

@@ -12,9 +12,12 @@
   progress (warnings and errors stay).
 - **Progress**: tqdm bars on a terminal; when stderr is not a terminal (a log file, a CI
   job) a bar that runs longer than :data:`PROGRESS_INTERVAL` seconds prints one plain line
-  every that many seconds, and a last one when done (:func:`progress_output`,
-  :meth:`Console.progress`). The environment variable ``EDGEPARTS_PROGRESS_INTERVAL``
-  (seconds) overrides the interval.
+  every that many seconds, and a last one when done (:func:`log_progress`); nothing with
+  ``--quiet``. While a command runs, :func:`progress_output` makes every bar the library
+  makes (:func:`edgeparts.progress.progress_bar`) one of these, with
+  :func:`edgeparts.progress.use_progress`; :meth:`Console.progress` makes them for the
+  commands themselves. The environment variable ``EDGEPARTS_PROGRESS_INTERVAL`` (seconds)
+  overrides the interval.
 - **Help**: :class:`HelpFormatter` keeps descriptions as written and shows each option's
   default; :class:`Parser` reports usage errors in one line.
 """
@@ -38,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from edgeparts.errors import InputError
+from edgeparts.progress import ProgressBar, ProgressFactory, SilentProgress, use_progress
 
 __all__ = [
     "EXIT_STATUS",
@@ -53,6 +57,7 @@ __all__ = [
     "check_output_file",
     "check_output_folder",
     "force_context",
+    "log_progress",
     "progress_output",
 ]
 
@@ -385,12 +390,12 @@ class Console:
         """:meth:`status` as a ``log(line)`` callback for library calls, None if quiet."""
         return None if self.quiet else self.status
 
-    def progress(self, total: int | None, desc: str, unit: str = "it") -> Any:
-        """A tqdm bar on stderr: on a terminal a bar, elsewhere a line every
-        :data:`PROGRESS_INTERVAL` seconds, nothing with --quiet. Close it when done."""
-        lines, silent = _progress_classes()
-        cls = silent if self.quiet else lines
-        return cls(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None)
+    def progress(self, total: int | None, desc: str, unit: str = "it") -> ProgressBar:
+        """A bar on stderr: on a terminal a tqdm bar, elsewhere a line every
+        :data:`PROGRESS_INTERVAL` seconds (:func:`log_progress`), nothing with --quiet.
+        Close it when done."""
+        factory: ProgressFactory = SilentProgress if self.quiet else log_progress
+        return factory(total=total, desc=desc, unit=unit, initial=0)
 
     def progress_factory(self, unit: str = "it") -> Callable[[str, int], Callable[[], None]] | None:
         """A ``progress(description, total) -> tick`` factory of :meth:`progress` bars (each
@@ -401,10 +406,13 @@ class Console:
 
         def make(description: str, total: int) -> Callable[[], None]:
             bar = self.progress(total, description, unit)
+            done = 0
 
             def tick() -> None:
+                nonlocal done
                 bar.update(1)
-                if bar.n >= total:
+                done += 1
+                if done >= total:
                     bar.close()
 
             return tick
@@ -439,8 +447,9 @@ def _is_terminal(stream: object) -> bool:
 
 
 @functools.cache
-def _progress_classes() -> tuple[type, type]:
-    """(the log-line tqdm, the silent tqdm), made on first use (tqdm imports slowly)."""
+def _log_progress_class() -> type:
+    """The log-line tqdm class of :func:`log_progress`, made on first use (tqdm imports
+    slowly)."""
     from tqdm import std
 
     class LogProgress(std.tqdm):  # type: ignore[misc]
@@ -490,30 +499,33 @@ def _progress_classes() -> tuple[type, type]:
                     self.display()
             super().close()
 
-    class SilentProgress(std.tqdm):  # type: ignore[misc]
-        """tqdm that never shows (``--quiet``)."""
+    return LogProgress
 
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            kwargs["disable"] = True
-            super().__init__(*args, **kwargs)
 
-    return LogProgress, SilentProgress
+def log_progress(*, total: int | None, desc: str, unit: str, initial: int = 0) -> ProgressBar:
+    """The CLI's progress factory (:class:`edgeparts.progress.ProgressFactory`): a bar on
+    stderr that is a tqdm bar on a terminal and, where stderr is not one, a plain line every
+    :func:`progress_interval` seconds once it has run that long and a last line when done."""
+    bar: ProgressBar = _log_progress_class()(
+        total=total,
+        initial=initial,
+        desc=desc,
+        unit=unit,
+        file=sys.stderr,
+        disable=None,
+        dynamic_ncols=True,
+    )
+    return bar
 
 
 @contextlib.contextmanager
 def progress_output(*, quiet: bool) -> Iterator[None]:
-    """While a command runs, make every tqdm bar follow the CLI's convention.
+    """While a command runs, make every bar of the library follow the CLI's convention.
 
-    The library creates its bars with ``from tqdm import tqdm`` when it needs one and
-    ``disable=None`` (hidden when stderr is not a terminal); for the duration of the block
-    ``tqdm.tqdm`` is the log-line class (or, with ``quiet``, a silent one), then restored.
+    The library makes its bars with :func:`edgeparts.progress.progress_bar`; for the
+    duration of the block (in this thread) they are :func:`log_progress` bars, or with
+    ``quiet`` :class:`~edgeparts.progress.SilentProgress` ones, and the previous factory is
+    restored after (:func:`edgeparts.progress.use_progress`).
     """
-    import tqdm as package
-
-    lines, silent = _progress_classes()
-    original = package.tqdm
-    package.tqdm = silent if quiet else lines
-    try:
+    with use_progress(SilentProgress if quiet else log_progress):
         yield
-    finally:
-        package.tqdm = original
