@@ -52,6 +52,7 @@ _SUBMODULES = (
     "parts",
     "pose",
     "ppf",
+    "progress",
     "visibility",
     "viz",
 )
