@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import numbers
 import operator
+from typing import TypeGuard
 
 import numpy as np
 
@@ -31,16 +32,42 @@ from edgeparts.errors import InputError
 
 # fmt: off
 __all__ = [
-    "canonical_quaternions", "check_count", "check_directions", "check_positions",
-    "check_quaternions", "check_rng", "check_scalar", "check_transform", "check_transforms",
+    "canonical_quaternions",
+    "check_count",
+    "check_directions",
+    "check_positions",
+    "check_quaternions",
+    "check_rng",
+    "check_scalar",
+    "check_transform",
+    "check_transforms",
     "check_weights",
-    "compose_pq", "concatenate_transforms", "invert_pq",
-    "invert_transforms", "matrix_from_quaternion", "matrix_from_rotvec", "pq_from_transform",
-    "quaternion_angle", "quaternion_conjugate", "quaternion_from_matrix", "quaternion_from_rotvec",
-    "quaternion_multiply", "random_directions", "random_quaternions", "rotate_vectors",
-    "rotvec_from_matrix", "rotvec_from_quaternion", "se3_adjoint", "se3_exp", "se3_log",
+    "compose_pq",
+    "concatenate_transforms",
+    "invert_pq",
+    "invert_transforms",
+    "is_integer",
+    "matrix_from_quaternion",
+    "matrix_from_rotvec",
+    "pq_from_transform",
+    "quaternion_angle",
+    "quaternion_conjugate",
+    "quaternion_from_matrix",
+    "quaternion_from_rotvec",
+    "quaternion_multiply",
+    "random_directions",
+    "random_quaternions",
+    "rotate_vectors",
+    "rotvec_from_matrix",
+    "rotvec_from_quaternion",
+    "se3_adjoint",
+    "se3_exp",
+    "se3_log",
     "transform_from_pq",
-    "transform_oriented_points", "transform_points", "transform_poses", "wxyz_from_xyzw",
+    "transform_oriented_points",
+    "transform_points",
+    "transform_poses",
+    "wxyz_from_xyzw",
     "xyzw_from_wxyz",
 ]
 # fmt: on
@@ -164,6 +191,22 @@ def check_rng(rng: object) -> np.random.Generator:
         )
         raise InputError(msg)
     return rng
+
+
+def is_integer(value: object) -> TypeGuard[int]:
+    """Whether ``value`` is an integer: a Python ``int`` or a NumPy integer, never a bool.
+
+    Parameters
+    ----------
+    value : object
+
+    Returns
+    -------
+    bool
+        True for ``3`` and ``np.int64(3)``; False for ``True``, ``np.bool_(True)``, ``3.0``
+        and strings.
+    """
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
 
 
 def check_count(n: object, name: str = "n") -> int:

@@ -515,3 +515,12 @@ def test_check_transform_returns_one_float64_matrix():
 def test_check_transform_names_the_input_on_bad_values(value, match):
     with pytest.raises(InputError, match=match):
         g.check_transform(value, "cam2world")
+
+
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [(3, True), (np.int64(3), True), (np.uint8(0), True), (-2, True), (True, False)]
+    + [(np.bool_(True), False), (3.0, False), ("3", False), (None, False)],
+)
+def test_is_integer_takes_python_and_numpy_integers_but_no_bools(value, expected):
+    assert g.is_integer(value) is expected

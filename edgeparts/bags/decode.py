@@ -14,6 +14,7 @@ checksum: damage that libjpeg does not notice cannot be detected (see docs/recor
 
 from __future__ import annotations
 
+import atexit
 import os
 import re
 import struct
@@ -252,9 +253,17 @@ def _sink_fd() -> int:
     share its offset), for what is printed on fd 2 during a decode."""
     pid = os.getpid()
     if pid not in _SINK:
-        _SINK.clear()
+        _close_sinks()  # a forked child's copy of the parent's file: closing it is harmless
         _SINK[pid] = tempfile.TemporaryFile()  # noqa: SIM115 - kept open for the process
     return int(_SINK[pid].fileno())
+
+
+@atexit.register
+def _close_sinks() -> None:
+    """Close the temporary files of :func:`_sink_fd` (at exit, and before a child's own)."""
+    for sink in _SINK.values():
+        sink.close()
+    _SINK.clear()
 
 
 def _imdecode_capturing(data: np.ndarray) -> tuple[np.ndarray | None, str]:

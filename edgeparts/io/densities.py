@@ -23,7 +23,8 @@ import numpy as np
 
 from edgeparts.density import OrientedPointDensity, PoseDensity
 from edgeparts.errors import FileFormatError, InputError
-from edgeparts.io.files import _is_int, check_npz_array, read_npz, write_npz_atomic
+from edgeparts.geometry import is_integer
+from edgeparts.io.files import check_npz_array, read_npz, write_npz_atomic
 
 __all__ = [
     "DENSITY_SCHEMA",
@@ -332,7 +333,7 @@ def density_from_arrays(
             msg = f"{target}: {where} has no {key!r}."
             raise FileFormatError(msg)
     n = entry["n_kernels"]
-    if not _is_int(n) or n < 1:
+    if not is_integer(n) or n < 1:
         msg = f"{target}: n_kernels is {n!r}, expected an int >= 1."
         raise FileFormatError(msg)
     params = entry["params"]

@@ -26,11 +26,12 @@ import zipfile
 import zlib
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import IO, Any, TypeGuard
+from typing import IO, Any
 
 import numpy as np
 
 from edgeparts.errors import FileFormatError, InputError
+from edgeparts.geometry import is_integer
 
 __all__ = [
     "check_npz_array",
@@ -115,10 +116,6 @@ def _fsync_directory(directory: Path) -> None:
         os.close(fd)
 
 
-def _is_int(value: object) -> TypeGuard[int]:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def _encode_header(path: Path, header: Mapping[str, Any]) -> bytes:
     if not isinstance(header, Mapping):
         msg = f"Cannot write {path}: expected the header as a dict, got {type(header).__name__}."
@@ -127,7 +124,7 @@ def _encode_header(path: Path, header: Mapping[str, Any]) -> bytes:
     if not isinstance(schema, str) or not schema:
         msg = f"Cannot write {path}: the header needs a non-empty 'schema' string, got {schema!r}."
         raise InputError(msg)
-    if not _is_int(version) or version < 1:
+    if not is_integer(version) or version < 1:
         msg = f"Cannot write {path}: the header needs an int 'version' >= 1, got {version!r}."
         raise InputError(msg)
     try:
@@ -258,7 +255,7 @@ def _decode_header(
     if schema is not None and found != schema:
         msg = f"{path} holds schema {found!r}, expected {schema!r}."
         raise FileFormatError(msg)
-    if not _is_int(version) or version < 1:
+    if not is_integer(version) or version < 1:
         msg = f"{path}: its header has version {version!r}, expected an int >= 1."
         raise FileFormatError(msg)
     if max_version is not None and version > max_version:

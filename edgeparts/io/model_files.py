@@ -48,6 +48,7 @@ import numpy as np
 
 from edgeparts.density import OrientedPointDensity, PoseDensity
 from edgeparts.errors import FileFormatError, InputError
+from edgeparts.geometry import is_integer
 from edgeparts.io.densities import (
     UNITS,
     arrays_from_density,
@@ -55,7 +56,7 @@ from edgeparts.io.densities import (
     density_array_names,
     density_from_arrays,
 )
-from edgeparts.io.files import _is_int, read_header, read_npz, write_npz_atomic
+from edgeparts.io.files import read_header, read_npz, write_npz_atomic
 from edgeparts.models import ObjectLibrary, ObjectModel, Part, PartDictionary, RankedPart
 
 __all__ = [
@@ -272,7 +273,7 @@ def _get_list(path: Path, entry: Mapping[str, Any], key: str, where: str) -> lis
 
 def _get_count(path: Path, entry: Mapping[str, Any], key: str, where: str) -> int:
     value = _get(path, entry, key, where)
-    if not _is_int(value) or value < 0:
+    if not is_integer(value) or value < 0:
         msg = f"{path}: {key!r} in {where} is {value!r}, expected an int >= 0."
         raise FileFormatError(msg)
     return value

@@ -10,11 +10,10 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeGuard
-
-import numpy as np
+from typing import Any
 
 from edgeparts.errors import FileFormatError, InputError
+from edgeparts.geometry import is_integer
 
 __all__ = ["STORE_SCHEMA", "STORE_VERSION"]
 
@@ -29,10 +28,6 @@ _RESTART = "rerun with --restart (restart=True in Python) to discard them and st
 # Key entries that a refusal explains in words of their own (ResultStore's docstring).
 _INPUTS, _RESULTS_VERSION = "inputs", "results_version"
 _MISSING = object()
-
-
-def _is_int(value: object) -> TypeGuard[int]:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
 
 
 def _plain_json(value: Mapping[str, Any], what: str) -> dict[str, Any]:
@@ -58,7 +53,7 @@ def _check_key(key: Mapping[str, Any]) -> dict[str, Any]:
         )
         raise InputError(msg)
     version = plain.get(_RESULTS_VERSION, 1)
-    if not _is_int(version) or version < 1:
+    if not is_integer(version) or version < 1:
         msg = f"Expected the key's {_RESULTS_VERSION!r} as an int >= 1, got {version!r}."
         raise InputError(msg)
     return plain
@@ -128,7 +123,7 @@ def _read_manifest(manifest: Path, directory: Path) -> dict[str, Any]:
         msg = f"{manifest} is not an edgeparts result store manifest; pass another directory."
         raise FileFormatError(msg)
     version = header.get("version")
-    if not _is_int(version) or version < 1:
+    if not is_integer(version) or version < 1:
         msg = f"{manifest}: its version is {version!r}, expected an int >= 1; {fix}."
         raise FileFormatError(msg)
     if version > STORE_VERSION:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from edgeparts.errors import FileFormatError, InputError
+from edgeparts.geometry import is_integer
 from edgeparts.parallel.manifest import (
     _MANIFEST,
     _RESTART,
@@ -26,7 +27,6 @@ from edgeparts.parallel.manifest import (
     _check_adoptable,
     _check_key,
     _differences,
-    _is_int,
     _plain_json,
     _read_manifest,
     _write_manifest,
@@ -205,7 +205,7 @@ class ResultStore:
 
     def path(self, index: int) -> Path:
         """The file of task ``index``: ``DIRECTORY/task-000042.npz``."""
-        if not _is_int(index) or index < 0:
+        if not is_integer(index) or index < 0:
             msg = f"Expected a task index as an int >= 0, got {index!r}."
             raise InputError(msg)
         return self._directory / f"task-{int(index):06d}.npz"

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Collection, Sequence
-from typing import TYPE_CHECKING, Any, TypeGuard, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
 from edgeparts.errors import InputError
+from edgeparts.geometry import is_integer
 from edgeparts.parallel.backends import _run_dask, _run_pool, _run_serial
 from edgeparts.parallel.scheduler import check_scheduler
 from edgeparts.progress import progress_bar
@@ -26,10 +27,6 @@ __all__ = ["run_tasks", "task_seeds"]
 
 T = TypeVar("T")
 R = TypeVar("R")
-
-
-def _is_int(value: object) -> TypeGuard[int]:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
 
 
 def task_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
@@ -54,10 +51,10 @@ def task_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
     InputError
         A seed or ``n`` that is not an int >= 0.
     """
-    if not _is_int(seed) or seed < 0:
+    if not is_integer(seed) or seed < 0:
         msg = f"Expected the seed as an int >= 0, got {seed!r}."
         raise InputError(msg)
-    if not _is_int(n) or n < 0:
+    if not is_integer(n) or n < 0:
         msg = f"Expected the number of tasks as an int >= 0, got {n!r}."
         raise InputError(msg)
     return np.random.SeedSequence(int(seed)).spawn(int(n))
@@ -134,7 +131,7 @@ def run_tasks(
     seed_list = _check_seeds(seeds, n)
     done = _check_skip(skip, n)
     address = check_scheduler(scheduler)
-    if scheduler is None and (not _is_int(workers) or workers < 1):
+    if scheduler is None and (not is_integer(workers) or workers < 1):
         msg = f"Expected workers as an int >= 1, got {workers!r}."
         raise InputError(msg)
     if not isinstance(connect_timeout, int | float) or not connect_timeout > 0:
@@ -190,7 +187,7 @@ def _check_seeds(seeds: Sequence[np.random.SeedSequence], n: int) -> list[Any]:
 def _check_skip(skip: Collection[int], n: int) -> set[int]:
     done: set[int] = set()
     for index in skip:
-        if not _is_int(index) or not 0 <= index < n:
+        if not is_integer(index) or not 0 <= index < n:
             msg = f"Expected skip to hold task indices in [0, {n}), got {index!r}."
             raise InputError(msg)
         done.add(int(index))
