@@ -317,7 +317,7 @@ def _record(path: Path, pan: ObjectModel, knife: ObjectModel, scored, key: dict)
     top.sort(key=lambda rp: (-rp.generality, rp.index))
     dictionary = PartDictionary(parts=top, c=float(key["c"]), params={})
     blueprint = viz.default_blueprint(logs=None)
-    with viz.open_recording(path, key=key, name="real-robot", blueprint=blueprint) as stream:
+    with viz.open_rrd(path, key=key, name="real-robot", blueprint=blueprint) as stream:
         viz.log_ranking(
             stream, ObjectLibrary([pan, knife]), dictionary, RankingReport(ranked=ranked)
         )
