@@ -588,8 +588,8 @@ def calibrate_hand_eye_folder(
     output : path
         Folder for ``hand_eye.json`` (created; its parent must exist).
     setup : HandEyeSetup or str
-        ``eye-in-hand`` (camera on the gripper: camera2gripper) or ``eye-to-hand`` (fixed
-        camera, board on the gripper: camera2base).
+        ``eye-in-hand`` (camera on the gripper: cam2gripper) or ``eye-to-hand`` (fixed
+        camera, board on the gripper: cam2base).
     method : HandEyeMethod or str
         The ``cv2.calibrateHandEye`` solver.
     detector : Detector or str
@@ -647,9 +647,9 @@ def calibrate_hand_eye_folder(
         )
         raise InputError(msg)
     views.sort(key=lambda v: v[0])  # the robot's order (rows of the poses file)
-    board2camera, pnp_rms = board_poses(np.stack([v[2] for v in views]), board, camera)
+    board2cam, pnp_rms = board_poses(np.stack([v[2] for v in views]), board, camera)
     gripper2base = robot.gripper2base[[v[0] for v in views]]
-    result = calibrate_hand_eye(gripper2base, board2camera, setup=setup, method=method)
+    result = calibrate_hand_eye(gripper2base, board2cam, setup=setup, method=method)
     parameters = {
         "poses": os.fspath(poses), "images": _recorded(images),
         "camera_info": os.fspath(camera_info), "board": f"{board.cols}x{board.rows}",

@@ -39,6 +39,7 @@ _EXPORTS = {
 _SUBMODULES = (
     "bags",
     "camera",
+    "datasets",
     "density",
     "edges",
     "edges2d",
@@ -51,9 +52,8 @@ _SUBMODULES = (
     "parts",
     "pose",
     "ppf",
-    "scenes",
-    "synthetic",
-    "testbed",
+    "progress",
+    "visibility",
     "viz",
 )
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import numbers
 import operator
+from typing import TypeGuard
 
 import numpy as np
 
@@ -31,15 +32,42 @@ from edgeparts.errors import InputError
 
 # fmt: off
 __all__ = [
-    "canonical_quaternions", "check_count", "check_directions", "check_positions",
-    "check_quaternions", "check_rng", "check_scalar", "check_transforms", "check_weights",
-    "compose_pq", "concatenate_transforms", "invert_pq",
-    "invert_transforms", "matrix_from_quaternion", "matrix_from_rotvec", "pq_from_transform",
-    "quaternion_angle", "quaternion_conjugate", "quaternion_from_matrix", "quaternion_from_rotvec",
-    "quaternion_multiply", "random_directions", "random_quaternions", "rotate_vectors",
-    "rotvec_from_matrix", "rotvec_from_quaternion", "se3_adjoint", "se3_exp", "se3_log",
+    "canonical_quaternions",
+    "check_count",
+    "check_directions",
+    "check_positions",
+    "check_quaternions",
+    "check_rng",
+    "check_scalar",
+    "check_transform",
+    "check_transforms",
+    "check_weights",
+    "compose_pq",
+    "concatenate_transforms",
+    "invert_pq",
+    "invert_transforms",
+    "is_integer",
+    "matrix_from_quaternion",
+    "matrix_from_rotvec",
+    "pq_from_transform",
+    "quaternion_angle",
+    "quaternion_conjugate",
+    "quaternion_from_matrix",
+    "quaternion_from_rotvec",
+    "quaternion_multiply",
+    "random_directions",
+    "random_quaternions",
+    "rotate_vectors",
+    "rotvec_from_matrix",
+    "rotvec_from_quaternion",
+    "se3_adjoint",
+    "se3_exp",
+    "se3_log",
     "transform_from_pq",
-    "transform_oriented_points", "transform_points", "transform_poses", "wxyz_from_xyzw",
+    "transform_oriented_points",
+    "transform_points",
+    "transform_poses",
+    "wxyz_from_xyzw",
     "xyzw_from_wxyz",
 ]
 # fmt: on
@@ -165,6 +193,22 @@ def check_rng(rng: object) -> np.random.Generator:
     return rng
 
 
+def is_integer(value: object) -> TypeGuard[int]:
+    """Whether ``value`` is an integer: a Python ``int`` or a NumPy integer, never a bool.
+
+    Parameters
+    ----------
+    value : object
+
+    Returns
+    -------
+    bool
+        True for ``3`` and ``np.int64(3)``; False for ``True``, ``np.bool_(True)``, ``3.0``
+        and strings.
+    """
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
 def check_count(n: object, name: str = "n") -> int:
     """Return ``n`` as an int if it is an integer >= 1 (not a bool), else raise."""
     if isinstance(n, bool) or not isinstance(n, numbers.Integral) or int(n) < 1:
@@ -238,6 +282,34 @@ def check_quaternions(quaternions, name: str = "quaternions", atol: float = 1e-6
     ndarray of shape (n, 4), float64
     """
     return _quats(quaternions, name, batch=True, atol=atol)
+
+
+def check_transform(a2b, name: str = "transform", atol: float = 1e-6) -> np.ndarray:
+    """Validate one rigid transform.
+
+    Parameters
+    ----------
+    a2b : array_like of shape (4, 4), translation in metres
+        Bottom row (0, 0, 0, 1) and rotation block orthonormal with determinant +1, within
+        ``atol``.
+    name : str
+        Name of the input, used in error messages.
+    atol : float
+
+    Returns
+    -------
+    ndarray of shape (4, 4), float64
+
+    Raises
+    ------
+    InputError
+        On another shape, non-finite or non-numeric values, or a non-rigid matrix.
+    """
+    arr = _as_float(a2b, name)
+    if arr.shape != (4, 4):
+        msg = f"Expected {name} with shape (4, 4), got {arr.shape}."
+        raise InputError(msg)
+    return _transforms(arr, name, atol=atol)
 
 
 def check_transforms(transforms, name: str = "transforms", atol: float = 1e-6) -> np.ndarray:

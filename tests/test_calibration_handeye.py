@@ -48,7 +48,7 @@ def errors(T_est, T_true):
 
 @pytest.fixture(scope="module")
 def scene():
-    """Eye-in-hand: known camera2gripper X, a board fixed in the base, views that see it."""
+    """Eye-in-hand: known cam2gripper X, a board fixed in the base, views that see it."""
     rng = np.random.default_rng(7)
     X = transform_from_pq(np.array([0.03, -0.05, 0.08]), random_quaternions(1, rng)[0])
     board2base = transform_from_pq(np.array([0.6, 0.1, 0.0]), random_quaternions(1, rng)[0])
@@ -65,7 +65,7 @@ def test_exact_poses_give_x_exactly(scene, method):
     t_err, r_err = errors(result.transform, scene["X"])
     assert t_err < 1e-6
     assert r_err < 1e-5
-    assert result.transform_name == "camera2gripper"
+    assert result.transform_name == "cam2gripper"
     assert result.fixed_frame == "base"
     assert result.motion_residuals.shape == (N_VIEWS - 1, 2)
     assert result.motion_residuals.max() < 1e-6
@@ -74,11 +74,11 @@ def test_exact_poses_give_x_exactly(scene, method):
 
 @pytest.mark.parametrize("method", ["tsai", "park", "horaud", "daniilidis"])
 def test_rendered_boards_recover_x(scene, method):
-    board2camera, rms = board_poses(scene["corners"], BOARD, CAMERA)
-    assert board2camera.shape == (N_VIEWS, 4, 4)
+    board2cam, rms = board_poses(scene["corners"], BOARD, CAMERA)
+    assert board2cam.shape == (N_VIEWS, 4, 4)
     assert rms.max() < 0.05
-    np.testing.assert_allclose(board2camera[:, :3, 3], scene["C"][:, :3, 3], atol=1e-4)
-    result = calibrate_hand_eye(scene["G"], board2camera, method=method)
+    np.testing.assert_allclose(board2cam[:, :3, 3], scene["C"][:, :3, 3], atol=1e-4)
+    result = calibrate_hand_eye(scene["G"], board2cam, method=method)
     t_err, r_err = errors(result.transform, scene["X"])
     assert t_err < 0.5e-3
     assert r_err < 0.05
@@ -88,15 +88,15 @@ def test_rendered_boards_recover_x(scene, method):
 
 def test_eye_to_hand(scene):
     rng = np.random.default_rng(11)
-    Y = transform_from_pq(np.array([1.0, 0.2, 0.5]), random_quaternions(1, rng)[0])  # camera2base
+    Y = transform_from_pq(np.array([1.0, 0.2, 0.5]), random_quaternions(1, rng)[0])  # cam2base
     Z = transform_from_pq(np.array([0.0, 0.0, 0.1]), random_quaternions(1, rng)[0])  # board2gripper
     G = Y @ scene["C"] @ invert_transforms(Z)
-    board2camera, _ = board_poses(scene["corners"], BOARD, CAMERA)
-    result = calibrate_hand_eye(G, board2camera, setup="eye-to-hand", method="park")
+    board2cam, _ = board_poses(scene["corners"], BOARD, CAMERA)
+    result = calibrate_hand_eye(G, board2cam, setup="eye-to-hand", method="park")
     t_err, r_err = errors(result.transform, Y)
     assert t_err < 0.5e-3
     assert r_err < 0.05
-    assert result.transform_name == "camera2base"
+    assert result.transform_name == "cam2base"
     assert result.fixed_frame == "gripper"
     assert errors(result.board2fixed, Z)[0] < 0.5e-3
 
@@ -278,7 +278,8 @@ def test_command_writes_hand_eye_json(recording, scene, capsys):
     t_err, r_err = errors(T, scene["X"])
     assert t_err < 0.5e-3
     assert r_err < 0.05
-    assert report["transform"]["name"] == "camera2gripper"
+    assert report["transform"]["name"] == "cam2gripper"
+    assert (report["schema"], report["version"]) == ("edgeparts.hand_eye_calibration", 2)
     assert report["setup"] == "eye-in-hand"
     np.testing.assert_allclose(
         transform_from_pq(
@@ -296,7 +297,7 @@ def test_command_writes_hand_eye_json(recording, scene, capsys):
     (rejected,) = report["images_rejected"]
     assert rejected["image"].endswith("unposed.png")
     assert "no robot pose" in rejected["reason"]
-    assert "camera2gripper" in capsys.readouterr().out
+    assert "cam2gripper" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

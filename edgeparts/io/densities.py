@@ -7,7 +7,7 @@ message that names the file and what is wrong.
 
 :func:`arrays_from_density` and :func:`density_from_arrays` turn a density into a header
 entry plus prefixed arrays and back; files that hold several densities (the object models,
-libraries and part dictionaries of :mod:`edgeparts.io.models`) are built on them.
+libraries and part dictionaries of :mod:`edgeparts.io.model_files`) are built on them.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ import numpy as np
 
 from edgeparts.density import OrientedPointDensity, PoseDensity
 from edgeparts.errors import FileFormatError, InputError
-from edgeparts.io.files import _is_int, check_npz_array, read_npz, write_npz_atomic
+from edgeparts.geometry import is_integer
+from edgeparts.io.files import check_npz_array, read_npz, write_npz_atomic
 
 __all__ = [
     "DENSITY_SCHEMA",
@@ -162,7 +163,7 @@ def arrays_from_density(
     """The header entry and the arrays that store a fitted density in an edgeparts file.
 
     The building block of :func:`save_density` and of the model files of
-    :mod:`edgeparts.io.models`, which keep several densities in one file under array-name
+    :mod:`edgeparts.io.model_files`, which keep several densities in one file under array-name
     prefixes; :func:`density_from_arrays` reverses it.
 
     Parameters
@@ -332,7 +333,7 @@ def density_from_arrays(
             msg = f"{target}: {where} has no {key!r}."
             raise FileFormatError(msg)
     n = entry["n_kernels"]
-    if not _is_int(n) or n < 1:
+    if not is_integer(n) or n < 1:
         msg = f"{target}: n_kernels is {n!r}, expected an int >= 1."
         raise FileFormatError(msg)
     params = entry["params"]

@@ -16,7 +16,7 @@ from edgeparts.errors import FileFormatError
 from edgeparts.io.densities import DENSITY_SCHEMA, DENSITY_VERSION
 from edgeparts.io.files import read_header
 from edgeparts.io.grasps import GRASPS_SCHEMA, GRASPS_VERSION
-from edgeparts.io.models import (
+from edgeparts.io.model_files import (
     DICTIONARY_SCHEMA,
     DICTIONARY_VERSION,
     LIBRARY_SCHEMA,

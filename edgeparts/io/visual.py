@@ -16,7 +16,7 @@ from edgeparts.density import OrientedPointDensity
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.io.densities import DENSITY_SCHEMA, load_density
 from edgeparts.io.files import read_header
-from edgeparts.io.models import MODEL_SCHEMA, load_model
+from edgeparts.io.model_files import MODEL_SCHEMA, load_model
 from edgeparts.io.ply import read_ply
 
 __all__ = ["load_visual"]

@@ -20,7 +20,7 @@ from edgeparts.viz.recording import (
     entity_name,
     log_grasps,
     log_oriented_points,
-    open_recording,
+    open_rrd,
 )
 from edgeparts.viz.replay import log_library, log_part_alignments, log_ranking, log_transfer
 
@@ -130,7 +130,7 @@ def replay_files(
         "samples": samples,
     }
     blueprint = default_blueprint(logs=None)
-    with open_recording(output, key=key, name="replay", blueprint=blueprint) as stream:
+    with open_rrd(output, key=key, name="replay", blueprint=blueprint) as stream:
         for k, (_, dictionary) in enumerate(kinds["dictionaries"]):
             if target is None:  # refused above
                 break
