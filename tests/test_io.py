@@ -844,3 +844,183 @@ def test_write_bytes_atomic_writes_whole_files_or_nothing(tmp_path):
     with pytest.raises(InputError, match="Cannot write"):
         write_bytes_atomic(tmp_path / "missing" / "x.png", b"data")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["preview.png"]
+
+
+# ------------------------------------------------------------------------ load_visual
+
+
+def test_load_visual_reads_a_model_a_density_and_a_ply(tmp_path):
+    from edgeparts.models import ObjectModel
+
+    like = _oriented(symmetry="directed")
+    model = ObjectModel("cup", like, frame="cup_link")
+    density, frame = io.load_visual(io.save_model(tmp_path / "m.npz", model))
+    assert frame == "cup_link"
+    np.testing.assert_array_equal(density.positions_, like.positions_)
+    density, frame = io.load_visual(io.save_density(tmp_path / "d.npz", like))
+    assert frame == "object"
+    np.testing.assert_array_equal(density.directions_, like.directions_)
+    # A PLY of points with (unnormalised) normals, fitted with like's kernel: the same
+    # density as fitting the stored (float32) normals directly, whatever their length.
+    rng = np.random.default_rng(5)
+    p, d, w = rng.normal(scale=0.03, size=(30, 3)), _unit_rows(rng, 30, 3), rng.random(30) + 0.5
+    ply = io.export_ply(tmp_path / "o.ply", p, 2.5 * d, scalars={"weight": w})
+    density, frame = io.load_visual(ply, like=like)
+    assert frame == "object"
+    assert len(density) == 30
+    assert density.get_params() == like.get_params()
+    stored = io.read_ply(ply)
+    n = np.column_stack([stored[c] for c in ("nx", "ny", "nz")]).astype(np.float64)
+    reference = OrientedPointDensity(0.008, 0.25, symmetry="directed", cutoff=3.5).fit(
+        p, n / np.linalg.norm(n, axis=1, keepdims=True), stored["weight"].astype(np.float64)
+    )
+    qp, qd = rng.normal(scale=0.03, size=(50, 3)), _unit_rows(rng, 50, 3)
+    np.testing.assert_allclose(
+        density.score_samples(qp, qd), reference.score_samples(qp, qd), rtol=1e-12
+    )
+
+
+def test_load_visual_errors_name_the_file(tmp_path):
+    like = _oriented()
+    rng = np.random.default_rng(6)
+    p, d = rng.normal(size=(4, 3)), _unit_rows(rng, 4, 3)
+    points = io.export_ply(tmp_path / "points.ply", p)
+    zero = io.export_ply(tmp_path / "zero.ply", p, d * np.array([[1], [0], [1], [1]]))
+    poses = io.save_density(tmp_path / "poses.npz", _poses())
+    cases = [
+        (points, {"like": like}, FileFormatError, r"points\.ply: no nx ny nz vertex properties"),
+        (zero, {"like": like}, FileFormatError, r"zero\.ply: 1 points have a zero normal"),
+        (zero, {}, InputError, r"zero\.ply: a PLY of points needs like="),
+        (poses, {}, FileFormatError, r"poses\.npz holds 'edgeparts\.density' \(a pose density\)"),
+    ]
+    for path, kwargs, error, match in cases:
+        with pytest.raises(error, match=match) as info:
+            io.load_visual(path, **kwargs)
+        assert "\n" not in str(info.value)
+
+
+# ------------------------------------------------------------------------ export_density
+
+
+def test_export_format_names_every_suffix():
+    formats = {s: io.export_format(f"a/b{s}") for s in (".txt", ".XML", ".ply", ".csv", ".mcap")}
+    assert formats == {
+        ".txt": "nuklei-txt",
+        ".XML": "nuklei-xml",
+        ".ply": "ply",
+        ".csv": "csv",
+        ".mcap": "ros2-mcap",
+    }
+    assert io.export_format("grasps.yaml") is None
+    assert io.export_format("bag_folder") is None
+    assert set(io.EXPORT_FORMATS) == {f.value for f in io.DensityFormat} | {
+        f.value for f in io.PoseFormat
+    }
+
+
+def test_export_density_writes_what_each_format_writer_writes(tmp_path):
+    oriented, poses = _oriented(), _poses()
+    for name, density, reference in (
+        ("a.xml", poses, io.export_nuklei_xml),
+        ("b.txt", _oriented(weighted=False), io.export_nuklei_txt),
+        ("c.ply", oriented, io.export_density_ply),
+    ):
+        path = io.export_density(tmp_path / name, density)  # the format from the suffix
+        assert path.read_bytes() == reference(tmp_path / f"ref_{name}", density).read_bytes()
+    mm = io.export_density(tmp_path / "mm.xml", poses, "nuklei-xml", length_unit="mm")
+    reference = io.export_nuklei_xml(tmp_path / "r.xml", poses, length_unit="mm")
+    assert mm.read_bytes() == reference.read_bytes()
+    # A pose density's kernels as poses: its positions, ROS-order quaternions and weights
+    # normalised to sum 1, in the frame given.
+    csv = io.export_density(tmp_path / "k.csv", poses, frame_id="cup")
+    rows = csv.read_text().splitlines()
+    assert rows[0].startswith("x,y,z,qx,qy,qz,qw,frame_id,weight")
+    values = np.array([[float(v) for v in r.split(",")[:7]] for r in rows[1:]])
+    np.testing.assert_allclose(values[:, :3], poses.positions_, **TIGHT)
+    np.testing.assert_allclose(values[:, 3:7], poses.quaternions_[:, [1, 2, 3, 0]], **TIGHT)
+    weights = np.array([float(r.split(",")[8]) for r in rows[1:]])
+    np.testing.assert_allclose(weights, poses.weights_ / poses.weights_.sum(), rtol=1e-15)
+    assert {r.split(",")[7] for r in rows[1:]} == {"cup"}
+
+
+@pytest.mark.parametrize(
+    ("name", "density", "fmt", "match"),
+    [
+        ("p.ply", "poses", None, r"oriented points for PLY export, got a pose density"),
+        ("o.csv", "oriented", None, r"pose density for csv, got oriented points"),
+        ("o.x", "oriented", None, r"Cannot tell the format of .*o\.x from its suffix"),
+        ("o.x", "oriented", "obj", r"Unknown export format 'obj'; valid formats are nuklei-txt"),
+    ],
+)
+def test_export_density_errors(tmp_path, name, density, fmt, match):
+    density = _poses() if density == "poses" else _oriented()
+    with pytest.raises(InputError, match=match):
+        io.export_density(tmp_path / name, density, fmt)
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------ images
+
+
+def test_images_round_trip_through_png(tmp_path):
+    import cv2
+
+    rng = np.random.default_rng(8)
+    bgr = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    grey16 = rng.integers(0, 65536, (5, 7), dtype=np.uint16)
+    for image in (bgr, grey16):
+        data = io.encode_png(image)
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        np.testing.assert_array_equal(
+            cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), image
+        )
+        path = tmp_path / f"{image.dtype}.png"
+        path.write_bytes(data)
+        back = io.read_image(path)
+        assert back.dtype == image.dtype
+        np.testing.assert_array_equal(back, image)
+    # An alpha channel is dropped on reading.
+    bgra = np.dstack([bgr, np.full((5, 7), 9, np.uint8)])
+    (tmp_path / "a.png").write_bytes(io.encode_png(bgra))
+    np.testing.assert_array_equal(io.read_image(tmp_path / "a.png"), bgr)
+
+
+def test_image_errors_name_the_file_or_the_array(tmp_path):
+    (tmp_path / "bad.png").write_bytes(b"not a png")
+    with pytest.raises(FileFormatError, match=r"missing\.png: no such left image file"):
+        io.read_image(tmp_path / "missing.png", "left image")
+    with pytest.raises(FileFormatError, match=r"bad\.png: cannot be read as an image"):
+        io.read_image(tmp_path / "bad.png")
+    for array in (np.zeros((2, 2), np.float64), np.zeros((2, 2, 2), np.uint8)):
+        with pytest.raises(InputError, match=r"Cannot encode the preview as PNG: expected uint8"):
+            io.encode_png(array, "preview")
+
+
+# ------------------------------------------------------------------------ describe_file
+
+
+def test_describe_file_reads_only_the_header(tmp_path):
+    from edgeparts.models import ObjectModel
+
+    density = _oriented(symmetry="directed")
+    path = io.save_model(tmp_path / "cup.npz", ObjectModel("cup", density, frame="cup_link"))
+    text = io.describe_file(path)
+    lines = text.splitlines()
+    assert lines[0] == f"{path}:"
+    assert lines[1].split() == ["schema", "edgeparts.model", "v1"]
+    assert "  name        cup" in lines
+    assert "  frame       cup_link" in lines
+    assert "  visual      paper h=8.0 mm sigma=0.25 rad directed" in lines
+    assert io.describe_file(path, io.read_header(path)) == text
+    header = {**io.read_header(path), "version": 2}
+    assert "v2 (newer than v1, which this edgeparts reads)" in io.describe_file(path, header)
+    saved = io.save_density(tmp_path / "d.npz", _poses())
+    assert "  class       PoseDensity" in io.describe_file(saved).splitlines()
+    assert set(io.DESCRIBED_SCHEMAS) == {
+        io.DENSITY_SCHEMA, io.MODEL_SCHEMA, io.LIBRARY_SCHEMA, io.DICTIONARY_SCHEMA,
+        io.GRASPS_SCHEMA,
+    }  # fmt: skip
+    with pytest.raises(FileFormatError, match=r"holds schema 'x\.y', which this edgeparts does"):
+        io.describe_file(path, {"schema": "x.y", "version": 1})
+    with pytest.raises(FileFormatError, match=r"its header's 'objects' is not a list"):
+        io.describe_file(path, {"schema": io.LIBRARY_SCHEMA, "version": 1, "objects": 3})

@@ -13,8 +13,15 @@
   trimesh) and URDF files, with ``package://`` URIs resolved through a package path.
 - :mod:`edgeparts.io.pose_export`: poses (grasps) as CSV, JSON and ``geometry_msgs/PoseArray``
   in ROS 1 and ROS 2 bags.
+- :mod:`edgeparts.io.density_export`: a density in any of them, Nuklei's or PLY
+  (:func:`export_density`, :func:`export_format`).
 - :mod:`edgeparts.io.grasps`: the grasps file of ``edgeparts transfer`` (:func:`save_grasps`,
   :func:`load_grasps`).
+- :mod:`edgeparts.io.visual`: an object's visual density from a model, density or PLY file
+  (:func:`load_visual`).
+- :mod:`edgeparts.io.images`: image files (:func:`read_image`, :func:`encode_png`).
+- :mod:`edgeparts.io.describe`: what a file holds, as text, from its header
+  (:func:`describe_file`, ``edgeparts info``).
 
 Every writer is atomic: it writes a temporary file next to the target, flushes and fsyncs
 it, then renames it over the target with :func:`os.replace`. A failed write leaves no partial
@@ -24,8 +31,16 @@ message that names the file and what is wrong.
 """
 
 from edgeparts.io.densities import DENSITY_SCHEMA, DENSITY_VERSION, load_density, save_density
+from edgeparts.io.density_export import (
+    EXPORT_FORMATS,
+    DensityFormat,
+    export_density,
+    export_format,
+)
+from edgeparts.io.describe import DESCRIBED_SCHEMAS, describe_file
 from edgeparts.io.files import check_npz_array, read_header, read_npz, write_npz_atomic
 from edgeparts.io.grasps import GRASPS_SCHEMA, GRASPS_VERSION, load_grasps, save_grasps
+from edgeparts.io.images import encode_png, read_image
 from edgeparts.io.meshes import (
     MESH_SUFFIXES,
     TriangleMesh,
@@ -75,13 +90,16 @@ from edgeparts.io.pose_export import (
     export_poses,
     relative_weights,
 )
+from edgeparts.io.visual import load_visual
 
 __all__ = [
     "DEFAULT_POSE_TOPIC",
     "DENSITY_SCHEMA",
     "DENSITY_VERSION",
+    "DESCRIBED_SCHEMAS",
     "DICTIONARY_SCHEMA",
     "DICTIONARY_VERSION",
+    "EXPORT_FORMATS",
     "GRASPS_SCHEMA",
     "GRASPS_VERSION",
     "LIBRARY_SCHEMA",
@@ -91,13 +109,18 @@ __all__ = [
     "MODEL_VERSION",
     "POSES_SCHEMA",
     "POSES_VERSION",
+    "DensityFormat",
     "LengthUnit",
     "PlyList",
     "PoseFormat",
     "PoseList",
     "TriangleMesh",
     "check_npz_array",
+    "describe_file",
+    "encode_png",
+    "export_density",
     "export_density_ply",
+    "export_format",
     "export_nuklei_txt",
     "export_nuklei_xml",
     "export_ply",
@@ -110,8 +133,10 @@ __all__ = [
     "load_library",
     "load_model",
     "load_models",
+    "load_visual",
     "package_search_path",
     "read_header",
+    "read_image",
     "read_mesh",
     "read_npz",
     "read_ply",

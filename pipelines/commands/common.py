@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import contextvars
 import functools
 import glob
 import json
@@ -51,12 +50,13 @@ __all__ = [
     "Parser",
     "StdoutClosedError",
     "add_common",
+    "add_parallel",
     "check_float",
     "check_input_file",
     "check_int",
     "check_output_file",
     "check_output_folder",
-    "force_context",
+    "check_parallel",
     "log_progress",
     "progress_output",
 ]
@@ -70,6 +70,11 @@ FORCE_HELP = (
 )
 QUIET_HELP = "no status lines and no progress on stderr (warnings and errors stay)"
 JSON_HELP = "print the results as one JSON object on stdout, and nothing else there"
+WORKERS_HELP = "local processes, >= 1"
+SCHEDULER_HELP = (
+    "Dask scheduler: HOST:PORT, tcp:// or tls://HOST:PORT, or a scheduler file PATH.json "
+    "(overrides --workers)"
+)
 
 #: The exit codes of ``edgeparts``, for the top-level --help.
 EXIT_STATUS = """\
@@ -134,22 +139,15 @@ def add_common(
         parser.add_argument("--json", action="store_true", help=JSON_HELP)
 
 
+def add_parallel(parser: argparse.ArgumentParser) -> None:
+    """Add ``--workers N`` (local processes, default 1) and ``--scheduler ADDRESS`` (a Dask
+    cluster), what every command that runs tasks in parallel takes (docs/parallel.md);
+    :func:`check_parallel` validates them."""
+    parser.add_argument("--workers", type=int, default=1, help=WORKERS_HELP)
+    parser.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+
+
 # ------------------------------------------------------------------------------ checks
-
-#: --force of the command that is running, inherited by the commands it runs in-process
-#: (``edgeparts demo`` runs ``edgeparts calibrate`` into its own folder).
-_FORCE: contextvars.ContextVar[bool] = contextvars.ContextVar("edgeparts_force", default=False)
-
-
-@contextlib.contextmanager
-def force_context(force: bool) -> Iterator[None]:
-    """While the block runs, outputs may be replaced if ``force`` or an enclosing command's
-    --force allows it."""
-    token = _FORCE.set(_FORCE.get() or bool(force))
-    try:
-        yield
-    finally:
-        _FORCE.reset(token)
 
 
 def check_int(flag: str, value: object, *, low: int, high: int | None = None) -> int:
@@ -197,6 +195,15 @@ def check_float(
         msg = f"Expected {flag} to be {valid}{f' ({unit})' if unit else ''}, got {value}."
         raise InputError(msg)
     return number
+
+
+def check_parallel(args: argparse.Namespace) -> None:
+    """Validate the options of :func:`add_parallel`: ``--workers`` >= 1 and the form of
+    ``--scheduler`` (a scheduler file must exist; nothing is contacted)."""
+    from edgeparts.parallel import check_scheduler
+
+    check_int("--workers", args.workers, low=1)
+    check_scheduler(args.scheduler)
 
 
 def check_input_file(path: Path, flag: str, what: str = "file") -> Path:
@@ -250,7 +257,6 @@ def check_output_file(
         A wrong suffix, a parent folder that does not exist, an existing folder where a
         file is expected, or an existing output without ``force``.
     """
-    force = force or _FORCE.get()
     allowed = tuple(suffixes or ())
     if allowed and path.suffix.lower() not in allowed:
         msg = f"Expected {flag} to end in {' or '.join(allowed)}, got {path}."
@@ -296,7 +302,6 @@ def check_output_folder(
         A file where the folder should be, a parent folder that does not exist, or a folder
         already holding outputs, without ``force`` (and without ``resume``'s marker).
     """
-    force = force or _FORCE.get()
     if path.exists() and not path.is_dir():
         msg = f"{flag} {path} is a file; give a folder."
         raise InputError(msg)

@@ -22,39 +22,25 @@ from typing import Any
 
 from edgeparts import io
 from edgeparts.errors import InputError
-from edgeparts.parallel import check_scheduler
 from edgeparts.pipelines.commands.common import (
     Console,
     HelpFormatter,
     add_common,
+    add_parallel,
     check_float,
     check_input_file,
     check_int,
     check_output_file,
     check_output_folder,
+    check_parallel,
 )
 
 NAME = "experiment"
-SCHEDULER_HELP = (
-    "Dask scheduler: HOST:PORT, tcp:// or tls://HOST:PORT, or a scheduler file PATH.json"
-)
 DEFAULT_CONFIGS = ("default", "paper")
 RESTART_HELP = "discard the results in every checkpoint the run uses and start over"
 HELP = "reproduce the paper's experiments (paper-sim: Tables I-III; real-robot: Fig. 11-13)"
 OBJECTS = ["goblet", "mug", "teapot", "wine_glass"]
 OBJECTS_HELP = "the simulated objects, at least three distinct ones, each held out in turn"
-#: What real-robot writes into its output folder (its recordings/ are reused, not outputs).
-REAL_ROBOT_FILES = (
-    "pan_parts.csv",
-    "knife_parts.csv",
-    "fig11a.*",
-    "fig11b.*",
-    "fig12.*",
-    "fig13.*",
-    "real_robot.md",
-    "real_robot.json",
-)
-POOL_FILES = ("table3.csv", "table3_pooled.csv", "table3_pooled.md")
 
 PAPER_SIM_DOC = """Run the simulated leave-one-out experiment of Sec. V-A (Tables I-III).
 
@@ -143,8 +129,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also replay N planner and N transferred grasps per object with dynamics, >= 0",
     )
     e.add_argument("--seed", type=int, default=0, help="random seed, >= 0")
-    e.add_argument("--workers", type=int, default=1, help="local processes, >= 1")
-    e.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+    add_parallel(e)
     e.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording (.rrd)")
     e.add_argument("--restart", action="store_true", help=RESTART_HELP)
     add_common(e)
@@ -170,8 +155,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--inner-grasps", type=int, default=300, help="grasps per inner transfer, >= 1"
     )
     sel.add_argument("--seed", type=int, default=0, help="random seed, >= 0")
-    sel.add_argument("--workers", type=int, default=1, help="local processes, >= 1")
-    sel.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+    add_parallel(sel)
     sel.add_argument("--restart", action="store_true", help=RESTART_HELP)
     add_common(sel)
     pool = sub.add_parser(
@@ -247,8 +231,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default: the models' own)",
     )
     r.add_argument("--seed", type=int, default=0, help="random seed, >= 0")
-    r.add_argument("--workers", type=int, default=1, help="local processes, >= 1")
-    r.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+    add_parallel(r)
     r.add_argument("--rrd", type=Path, metavar="PATH", help="also write a rerun recording (.rrd)")
     add_common(r)
 
@@ -268,7 +251,7 @@ def _config_names() -> list[str]:
 def _real_robot_inputs(args: argparse.Namespace) -> dict[str, Path]:
     """The two objects' files (none with --trials), checked to exist and be of a kind
     real-robot reads (an .npz model or a recording)."""
-    from edgeparts.pipelines.commands.ingest import check_recording
+    from edgeparts.bags import check_recording
     from edgeparts.pipelines.demo import check_sample_data, sample_data_dir
 
     paths: dict[str, Path] = {}
@@ -315,10 +298,11 @@ def check_real_robot(args: argparse.Namespace) -> dict[str, Path]:
         check_float("--grasp-bandwidth METRES", metres, low=0.0, unit="metres")
         check_float("--grasp-bandwidth RADIANS", radians, low=0.0, unit="radians")
     check_int("--seed", args.seed, low=0)
-    check_int("--workers", args.workers, low=1)
-    check_scheduler(args.scheduler)
+    check_parallel(args)
     paths = _real_robot_inputs(args)
-    check_output_folder(args.output, force=args.force, outputs=REAL_ROBOT_FILES)
+    from edgeparts.pipelines.real_robot import OUTPUT_FILES
+
+    check_output_folder(args.output, force=args.force, outputs=OUTPUT_FILES)
     if args.rrd is not None:
         check_output_file(args.rrd, force=args.force, flag="--rrd", suffixes=(".rrd",))
     return paths
@@ -428,55 +412,6 @@ def run_real_robot_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def record_paper_sim(config: Any, output: Path, rrd: Path) -> Path:
-    """Write a rerun recording of a finished paper-sim run in ``output`` to ``rrd``.
-
-    Training models (``world/objects``) and, per fold (``fold`` timeline), the held-out
-    object, the best part of its dictionary, that part moved onto the object by each mode of
-    its alignment (from ``experiment.json``, when the run recorded them) and the executed
-    K = 1 transferred grasps, green where they succeeded (read back from
-    ``checkpoints/CONFIG/transfer-k1-NAME``), for the main configuration.
-    """
-    import json
-
-    import numpy as np
-
-    from edgeparts import io, viz
-    from edgeparts.models import ObjectLibrary
-    from edgeparts.sim.simulate import load_batches
-
-    names = list(config.objects)
-    models = [io.load_model(output / "models" / f"{name}.npz") for name in names]
-    k = 1 if 1 in config.ks else min(config.ks)
-    key = {"command": "experiment paper-sim", "config": config.as_dict()}
-    stored = json.loads((output / "experiment.json").read_text(encoding="utf-8"))
-    main = config.main.name
-    folds = {f["held_out"]: f for f in stored.get("folds", {}).get(main, [])}
-    blueprint = viz.default_blueprint(logs=None)
-    with viz.open_rrd(rrd, key=key, name="paper-sim", blueprint=blueprint) as stream:
-        viz.log_library(stream, ObjectLibrary(models))
-        x = 0.0
-        for i, (name, model) in enumerate(zip(names, models, strict=True)):
-            dictionary = io.load_dictionary(output / "dictionaries" / main / f"{name}.npz")
-            batch = load_batches(
-                output / "checkpoints" / main / f"transfer-k{k}-{name}", config.sim.threshold
-            )
-            offset = np.array([x, 0.0, -0.5])  # below the training models
-            modes = folds.get(name, {}).get(f"k{k}", {}).get("alignments")
-            viz.log_experiment_fold(
-                stream,
-                i,
-                model,
-                dictionary[0],
-                batch.requested,
-                batch.success,
-                offset=offset,
-                alignments=None if not modes else modes[0],
-            )
-            x += 2.0 * model.diameter + 0.15
-    return rrd
-
-
 SELECT_DOC = """Choose the ranking and transfer settings of paper-sim by nested leave-one-out.
 
 For every fold (held-out object), each candidate configuration is scored on the three
@@ -510,12 +445,14 @@ def check_pool(args: argparse.Namespace) -> None:
             msg = f"RUN {run}: no such folder; give finished paper-sim output folders."
             raise InputError(msg)
         check_input_file(run / "table3.csv", "RUN", "paper-sim table (is the run finished?)")
-    check_output_folder(args.output, force=args.force, outputs=POOL_FILES)
+    from edgeparts.sim.pooling import POOLED_FILES
+
+    check_output_folder(args.output, force=args.force, outputs=POOLED_FILES)
 
 
 def run_pool_command(args: argparse.Namespace) -> int:
     """Pool the runs' Table III and print the pooled table."""
-    from edgeparts.sim.pooling import read_table3, write_pooled
+    from edgeparts.sim.pooling import POOLED_FILES, read_table3, write_pooled
 
     check_pool(args)
     console = Console(args)
@@ -523,23 +460,28 @@ def run_pool_command(args: argparse.Namespace) -> int:
     pooled = write_pooled(runs, args.output)
     console.result((args.output / "table3_pooled.md").read_text(encoding="utf-8"))
     console.summary(
-        {"output": args.output, "runs": args.runs, "pooled": pooled, "files": POOL_FILES}
+        {"output": args.output, "runs": args.runs, "pooled": pooled, "files": POOLED_FILES}
     )
     return 0
 
 
 def _say_restart(output: Path) -> None:
     """The one line on stderr that --restart prints before the run discards anything."""
+    from edgeparts.sim.run_layout import RunLayout
+
     Console(argparse.Namespace()).warn(
-        f"--restart: discarding the results in every checkpoint under {output}/checkpoints/ "
-        "that this run uses, and starting over"
+        f"--restart: discarding the results in every checkpoint under "
+        f"{RunLayout(output).checkpoints}/ that this run uses, and starting over"
     )
 
 
 def _sim_folder(args: argparse.Namespace) -> None:
     """paper-sim and select share an output folder; rerunning into one that holds their
     checkpoints resumes them, anything else already in it needs --force."""
-    check_output_folder(args.output, force=args.force, resume="checkpoints")
+    from edgeparts.sim.run_layout import RunLayout
+
+    checkpoints = RunLayout(args.output).checkpoints.name
+    check_output_folder(args.output, force=args.force, resume=checkpoints)
 
 
 def check_select(args: argparse.Namespace) -> tuple[Any, Any, list[str]]:
@@ -557,8 +499,7 @@ def check_select(args: argparse.Namespace) -> tuple[Any, Any, list[str]]:
     check_int("--inner-parts", args.inner_parts, low=1)
     check_int("--inner-grasps", args.inner_grasps, low=1)
     check_int("--seed", args.seed, low=0)
-    check_int("--workers", args.workers, low=1)
-    check_scheduler(args.scheduler)
+    check_parallel(args)
     config = ExperimentConfig(objects=tuple(args.objects), n_grasps=args.grasps, seed=args.seed)
     scale = InnerScale(n_parts=args.inner_parts, n_eval=args.inner_grasps)
     _sim_folder(args)
@@ -634,8 +575,7 @@ def check_paper_sim(args: argparse.Namespace) -> Any:
     check_float("--palm-mu", args.palm_mu, low=0.0)
     check_int("--dynamic", args.dynamic, low=0)
     check_int("--seed", args.seed, low=0)
-    check_int("--workers", args.workers, low=1)
-    check_scheduler(args.scheduler)
+    check_parallel(args)
     config = _paper_sim_config(args)
     _sim_folder(args)
     if args.rrd is not None:
@@ -662,6 +602,7 @@ def run(args: argparse.Namespace) -> int:
     if args.experiment == "pool":
         return run_pool_command(args)
     from edgeparts.sim.experiment import dynamic_check, run_paper_sim
+    from edgeparts.sim.run_layout import RunLayout
 
     config = check_paper_sim(args)
     console = Console(args)
@@ -679,7 +620,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         console.warn(
-            f"finished work is kept in {args.output}/checkpoints; "
+            f"finished work is kept in {RunLayout(args.output).checkpoints}; "
             f"{'rerun without --restart' if args.restart else 'rerun'} to resume"
         )
         raise
@@ -689,6 +630,8 @@ def run(args: argparse.Namespace) -> int:
         dynamic = dynamic_check(config, args.output, n=args.dynamic, workers=args.workers)
         console.result((args.output / "table_dynamic.md").read_text(encoding="utf-8"))
     if args.rrd is not None:
+        from edgeparts.sim.finished_run import record_paper_sim
+
         record_paper_sim(config, args.output, args.rrd)
         console.result(f"wrote {args.rrd} (rerun recording)")
     console.status(
