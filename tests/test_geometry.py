@@ -519,8 +519,17 @@ def test_check_transform_names_the_input_on_bad_values(value, match):
 
 @pytest.mark.parametrize(
     ("value", "expected"),
-    [(3, True), (np.int64(3), True), (np.uint8(0), True), (-2, True), (True, False)]
-    + [(np.bool_(True), False), (3.0, False), ("3", False), (None, False)],
+    [
+        (3, True),
+        (np.int64(3), True),
+        (np.uint8(0), True),
+        (-2, True),
+        (True, False),
+        (np.bool_(True), False),
+        (3.0, False),
+        ("3", False),
+        (None, False),
+    ],
 )
 def test_is_integer_takes_python_and_numpy_integers_but_no_bools(value, expected):
     assert g.is_integer(value) is expected
