@@ -165,6 +165,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("|---|---:|---:|---:|---:|---:|")
     for target in training:
         sub = [r for r in rows if r["target"] == target]
+        if not sub:  # every candidate was cut from this object: nothing was moved onto it
+            print(f"| {target} | {100 * planner[target]:.1f}% | 0 | - | - | - |")
+            continue
         f = np.array([r["f"] for r in sub])
         rate = np.array([r["rate"] for r in sub])
         print(

@@ -1,18 +1,6 @@
-"""Helpers of the tests that read rerun recordings back (test_viz, test_replay,
-test_ingest_replay): not a test module."""
+"""Reading rerun recordings back, for the tests that write them: not a test module."""
 
 from __future__ import annotations
-
-import pytest
-
-
-@pytest.fixture(autouse=True)
-def _no_home_files(tmp_path, monkeypatch):
-    """Keep the rerun SDK's analytics and config out of $HOME (import it into a test module
-    to make it autouse there)."""
-    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "XDG_STATE_HOME"):
-        monkeypatch.setenv(var, str(tmp_path / "xdg" / var.lower()))
-    monkeypatch.setenv("RERUN_ANALYTICS", "0")
 
 
 def read_rrd(path):

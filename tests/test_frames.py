@@ -6,8 +6,8 @@ import re
 from pathlib import Path
 
 import pytest
+from repo_paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 SOURCE_FOLDERS = ("edgeparts", "calibration", "sim", "pipelines", "benchmarks", "tests")
 PAGES = ("README.md", "sample_data/README.md")
 PAGE_FOLDERS = ("docs",)

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from repo_paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 OUTER = ("edgeparts.calibration", "edgeparts.sim", "edgeparts.pipelines")
 # folder -> packages it must not import
 FORBIDDEN = {
@@ -340,3 +340,30 @@ def _is_module(name: str) -> bool:
     else:
         base = ROOT / "edgeparts"
     return base.joinpath(*parts).with_suffix(".py").is_file()
+
+
+# tests/ mirrors the packages (tests/conftest.py says how); the tests of the repository as
+# a whole stay at its top.
+TEST_ROOTS = {"core": "edgeparts", "calibration": "calibration", "sim": "sim"}
+TEST_ROOTS |= {"pipelines": "pipelines", "benchmarks": "benchmarks"}
+WHOLE_REPOSITORY_TESTS = {"test_frames.py", "test_layering.py", "test_readme.py", "test_wheel.py"}
+
+
+def test_tests_mirror_the_packages():
+    tests = ROOT / "tests"
+    offenders = []
+    for folder in sorted(p for p in tests.rglob("*") if p.is_dir()):
+        rel = folder.relative_to(tests).parts
+        if rel[0] in ("data", "__pycache__") or "__pycache__" in rel:
+            continue
+        source = ROOT / TEST_ROOTS.get(rel[0], f"<no package for tests/{rel[0]}>") / Path(*rel[1:])
+        if not source.is_dir():
+            offenders.append(
+                f"tests/{'/'.join(rel)} mirrors no package ({source.relative_to(ROOT)})"
+            )
+    top = {p.name for p in tests.glob("test_*.py")}
+    offenders += [
+        f"tests/{name} belongs in a package's folder"
+        for name in sorted(top - WHOLE_REPOSITORY_TESTS)
+    ]
+    assert offenders == []

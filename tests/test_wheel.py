@@ -25,8 +25,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from repo_paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ("pyproject.toml", "README.md", "edgeparts", "calibration", "sim", "pipelines")
 # Wall times in the demo's report ("in 534 ms", "; 5.6 s"): the only run-dependent numbers.
 TIMES = re.compile(r"\b\d+(?:\.\d+)? m?s\b")

@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from repo_paths import SAMPLE_DATA
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Reader as Reader1
 
@@ -32,7 +33,7 @@ from edgeparts.errors import FileFormatError, InputError
 from edgeparts.pipelines.cli import main
 from edgeparts.pipelines.ingest import IngestSettings
 
-SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+SAMPLE = SAMPLE_DATA
 LEFT_JPEG = "/stereo/left/image_raw/compressed"
 
 

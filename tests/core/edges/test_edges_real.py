@@ -38,11 +38,11 @@ from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from repo_paths import TEST_DATA
 from scipy.special import ndtr
 
 from edgeparts.camera import CameraInfo, StereoRig, write_camera_info
@@ -65,7 +65,7 @@ MOTO_SHIFT = 31  # whole pixels of the principal point offset, taken out of the 
 MOTO_SETTINGS = StereoSettings(min_depth=1.5, max_depth=8.0)  # the scene is 2.1-5.0 m away
 
 # Middlebury 2006 Aloe as OpenCV's samples/data ships it (tests/data/README.md)
-ALOE = Path(__file__).parent / "data" / "opencv_samples" / "aloe"
+ALOE = TEST_DATA / "opencv_samples" / "aloe"
 ALOE_F, ALOE_BASELINE = 1000.0, 0.1  # any rectified rig: the pair has one principal point
 ALOE_SETTINGS = StereoSettings(min_depth=0.45, max_depth=2.5)  # 40-222 px; GT 43-211 px
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import ROOT
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
@@ -665,7 +666,7 @@ def test_config_toml_syntax_and_missing_file(tmp_path):
 
 
 def test_docs_example_runs(tmp_path, monkeypatch, capsys):
-    doc = Path(__file__).resolve().parents[1] / "docs" / "recording.md"
+    doc = ROOT / "docs" / "recording.md"
     (block,) = re.findall(r"```python\n(.*?)```", doc.read_text(encoding="utf-8"), flags=re.S)
     monkeypatch.chdir(tmp_path)
     exec(compile(block, str(doc), "exec"), {})

@@ -12,11 +12,10 @@ from __future__ import annotations
 import subprocess
 import sys
 import tomllib
-from pathlib import Path
 
 import pytest
+from repo_paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
 # Benchmarks that read the folder of a finished `edgeparts experiment paper-sim` run: no quick
 # pass (a run takes far longer than a test); their --help and argument errors are tested.

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rrd_reading import _no_home_files as _no_home_files
 from rrd_reading import blueprint_views, cells, read_rrd
 
 from edgeparts import geometry, viz
@@ -14,7 +13,10 @@ from edgeparts.errors import InputError
 from edgeparts.parts import cut_part, rank_parts, transfer, transferred_grasp_density
 from edgeparts.pose import SearchChain, align
 
-pytestmark = pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning")
+pytestmark = [
+    pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning"),
+    pytest.mark.usefixtures("rerun_home"),
+]
 
 
 @pytest.fixture(scope="module")

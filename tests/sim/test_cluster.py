@@ -30,7 +30,7 @@ from edgeparts.parts import rank_parts
 from edgeparts.pipelines.cli import main
 from edgeparts.sim import dynamics, objects
 from edgeparts.sim.experiment import PAPER, ExperimentConfig, run_paper_sim
-from edgeparts.sim.simulate import GraspBatch, planner_points, simulate_grasps
+from edgeparts.sim.simulate import GraspBatch, simulate_grasps
 
 FIELDS = ("requested", "reached", "status", "epsilon", "volume", "n_contacts", "n_fingers")
 # Small: 40 grasps in 4 tasks of 10 on a 16-segment mug (~1 s of simulation).
@@ -40,16 +40,6 @@ N_GRASPS, BATCH = 40, 10
 def assert_same_batch(got: GraspBatch, expected: GraspBatch) -> None:
     for name in FIELDS:
         np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), err_msg=name)
-
-
-@pytest.fixture(scope="module")
-def mug():
-    return objects.mug(segments=16, tube_segments=6)
-
-
-@pytest.fixture(scope="module")
-def cloud(mug):
-    return planner_points(mug, np.random.default_rng(0), n=20_000)
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import ROOT
 
 from edgeparts import io
 from edgeparts.datasets import testbed
@@ -26,7 +27,6 @@ from edgeparts.errors import InputError
 from edgeparts.pipelines.cli import COMMANDS, main
 from edgeparts.pipelines.commands import common
 
-ROOT = Path(__file__).resolve().parents[1]
 PAN_BAG = ROOT / "sample_data" / "pan.bag"
 LEARN = ["--parts", "3", "--keep", "2", "--samples", "200", "--seed", "1"]
 

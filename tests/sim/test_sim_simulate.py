@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 import pytest
-from rrd_reading import _no_home_files as _no_home_files
+from repo_paths import ROOT
 from rrd_reading import cells, read_rrd
 
 from edgeparts import io
@@ -26,19 +26,10 @@ from edgeparts.sim.simulate import (
     build_model,
     execute_poses,
     mass_centre,
-    planner_points,
     simulate_grasps,
 )
 
-
-@pytest.fixture(scope="module")
-def mug():
-    return objects.mug(segments=24, tube_segments=8)
-
-
-@pytest.fixture(scope="module")
-def cloud(mug):
-    return planner_points(mug, np.random.default_rng(0), n=20_000)
+pytestmark = pytest.mark.usefixtures("rerun_home")
 
 
 @pytest.fixture(scope="module")
@@ -333,9 +324,8 @@ def test_the_default_configuration_is_the_selection_per_fold():
 
 def _benchmark(name):
     import importlib.util
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    path = ROOT / "benchmarks" / f"{name}.py"
     spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -447,6 +437,10 @@ def test_fold_candidates_of_a_folder_without_a_run_is_an_input_error(tmp_path):
         fold_candidates(tmp_path, "mug")
 
 
+# Two candidates and two grasps each: correlations of constant columns are undefined (nan).
+@pytest.mark.filterwarnings("ignore:An input array is constant")
+@pytest.mark.filterwarnings("ignore:Mean of empty slice")
+@pytest.mark.filterwarnings("ignore:invalid value encountered in scalar divide")
 def test_the_diagnostic_benchmarks_use_each_folds_own_configuration(mixed_run, tmp_path, capsys):
     """part_oracle and transfer_decomposition on a run whose main configuration differs
     per fold: each fold's candidates are read back from the fold's own checkpoint (a
@@ -472,3 +466,17 @@ def test_the_diagnostic_benchmarks_use_each_folds_own_configuration(mixed_run, t
     assert len(rows) == 3 * 4
     assert {r["held_out"] for r in rows} == {"mug"}
     assert all(0 <= int(r["successes"]) <= int(r["n"]) == 3 for r in rows)
+    # executed_generality (with part_oracle's CSV), then success_estimator on its rows.
+    generality = _benchmark("executed_generality")
+    executed = tmp_path / "executed.csv"
+    argv = [str(out), "--held-out", "mug", "--grasps", "2", "--csv", str(executed)]
+    assert generality.main([*argv, "--oracle", str(table)]) in (0, 1)
+    with open(executed, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert rows
+    assert all(r["target"] in ("goblet", "wine_glass") and r["source"] != "mug" for r in rows)
+    estimator = _benchmark("success_estimator")
+    scores = tmp_path / "scores.csv"
+    argv = [str(out), "--held-out", "mug", "--rows", str(executed), "--grasps", "2"]
+    assert estimator.main([*argv, "--csv", str(scores)]) in (0, 1)
+    assert scores.is_file()

@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import ROOT
 
 from edgeparts.errors import FileFormatError, InputError
 from edgeparts.parallel import ResultStore, run_tasks, task_seeds
 from edgeparts.progress import use_progress
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
 KEY = {"seed": 7, "bandwidth": 0.01, "objects": ["mug", "pan"]}
 
 
@@ -530,7 +530,7 @@ def test_killed_run_resumes_to_the_uninterrupted_results(tmp_path):
     code = textwrap.dedent(
         f"""
         import sys
-        sys.path.insert(0, {str(HERE)!r})
+        sys.path[:0] = [{str(HERE)!r}, {str(ROOT / "tests")!r}]
         from test_parallel import checkpointed_run
         if __name__ == "__main__":
             checkpointed_run({str(directory)!r}, {n}, workers=2, sleep=0.2)

@@ -10,6 +10,7 @@ import json
 import cv2
 import numpy as np
 import pytest
+from repo_paths import TEST_DATA
 
 from edgeparts.bags import RecordingWriter
 from edgeparts.calibration import (
@@ -558,12 +559,12 @@ def test_main_reports_errors_in_one_line(bad_inputs, tmp_path, capsys, monkeypat
 
 
 @pytest.fixture(scope="module")
-def opencv_photographs(request, tmp_path_factory):
+def opencv_photographs(tmp_path_factory):
     """OpenCV's stereo_calib sample: 13 pairs of 640 x 480 mono photographs of a 9 x 6 board
     by a real stereo camera (tests/data/opencv_samples/stereo_calib, from Debian's opencv-doc;
     tests/data/README.md), calibrated by the command. The data does not give the square
     size: 25 mm is assumed, which scales the baseline and not the reprojection errors."""
-    folder = request.path.parent / "data" / "opencv_samples" / "stereo_calib"
+    folder = TEST_DATA / "opencv_samples" / "stereo_calib"
     out = tmp_path_factory.mktemp("opencv_photographs") / "calib"
     argv = [
         "stereo", "--left", str(folder / "left*.jpg"), "--right", str(folder / "right*.jpg"),

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SAMPLE_DATA, TEST_DATA
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
@@ -44,8 +45,8 @@ from edgeparts.pipelines.cli import main
 from edgeparts.pipelines.ingest import ingest
 
 MS = 1_000_000
-DATA = Path(__file__).resolve().parent / "data"
-SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+DATA = TEST_DATA
+SAMPLE = SAMPLE_DATA
 
 # ----------------------------------------------------------------------------- layouts
 

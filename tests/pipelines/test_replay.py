@@ -6,7 +6,6 @@ import argparse
 
 import numpy as np
 import pytest
-from rrd_reading import _no_home_files as _no_home_files
 from rrd_reading import cells, read_rrd
 
 from edgeparts import io, viz
@@ -16,7 +15,10 @@ from edgeparts.parts import rank_parts
 from edgeparts.pipelines.cli import main
 from edgeparts.pipelines.commands import replay
 
-pytestmark = pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning")
+pytestmark = [
+    pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning"),
+    pytest.mark.usefixtures("rerun_home"),
+]
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SAMPLE_DATA
 
 from edgeparts.bags import open_recording
 from edgeparts.errors import FileFormatError, InputError
@@ -259,7 +260,7 @@ def test_settings_as_dict_is_json():
     assert d["distance"] is None
 
 
-SAMPLE_DATA = Path(__file__).resolve().parents[1] / "sample_data"
+SAMPLE_DATA = SAMPLE_DATA
 SAMPLES = ("pan.bag", "knife.mcap", "mug.db3")
 
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from rrd_reading import _no_home_files as _no_home_files
 from rrd_reading import blueprint_views, cells, read_rrd
 
 from edgeparts import geometry
@@ -25,7 +24,10 @@ from edgeparts.pipelines.ingest.rerun_replay import (
 from edgeparts.sim.recorder import ExplorationSettings, record_exploration
 from edgeparts.viz import STRIPS_PER_GRASP, SUCCESS_COLOURS, recording_id
 
-pytestmark = pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning")
+pytestmark = [
+    pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning"),
+    pytest.mark.usefixtures("rerun_home"),
+]
 
 
 @pytest.fixture(scope="module")
