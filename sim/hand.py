@@ -42,6 +42,7 @@ import pybullet as p
 
 from edgeparts.errors import InputError
 from edgeparts.geometry import (
+    check_transform,
     matrix_from_quaternion,
     quaternion_from_matrix,
     wxyz_from_xyzw,
@@ -59,6 +60,8 @@ _LINK_MASS = 0.1  # kg; irrelevant (no dynamics) but URDF links need an inertial
 def check_pose(name: str, pose: object) -> np.ndarray:
     """Return ``pose`` as a float64 (4, 4) rigid transform, or raise :class:`InputError`.
 
+    :func:`edgeparts.geometry.check_transform` with the name first (the simulator's order).
+
     Parameters
     ----------
     name : str
@@ -71,29 +74,7 @@ def check_pose(name: str, pose: object) -> np.ndarray:
     -------
     ndarray of shape (4, 4), float64
     """
-    try:
-        arr = np.asarray(pose, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        msg = f"Expected {name} to be a numeric (4, 4) array, got {type(pose).__name__}."
-        raise InputError(msg) from err
-    if arr.shape != (4, 4):
-        msg = f"Expected {name} with shape (4, 4), got {arr.shape}."
-        raise InputError(msg)
-    if not np.isfinite(arr).all():
-        msg = f"Expected {name} to be finite, got NaN or infinity."
-        raise InputError(msg)
-    if np.abs(arr[3] - [0.0, 0.0, 0.0, 1.0]).max() > _POSE_ATOL:
-        msg = f"Expected {name} to have the bottom row (0, 0, 0, 1), got {tuple(arr[3])}."
-        raise InputError(msg)
-    R = arr[:3, :3]
-    ortho = float(np.abs(R.T @ R - np.eye(3)).max())
-    if ortho > _POSE_ATOL or np.linalg.det(R) < 0:
-        msg = (
-            f"Expected {name} to be a rigid transform, but its rotation block is not a "
-            f"rotation (max |R^T R - I| = {ortho:.3g}, det = {np.linalg.det(R):.3g})."
-        )
-        raise InputError(msg)
-    return arr
+    return check_transform(pose, name, atol=_POSE_ATOL)
 
 
 @dataclass(frozen=True)

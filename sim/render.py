@@ -65,6 +65,7 @@ from edgeparts.geometry import (
     check_directions,
     check_positions,
     check_scalar,
+    check_transform,
     invert_transforms,
 )
 from edgeparts.sim.scenes import (
@@ -72,7 +73,6 @@ from edgeparts.sim.scenes import (
     Scene,
     TexturedMesh,
     _subdivide,
-    _transform,
     _vector,
     board_scene,
     board_scene_from_polygons,
@@ -242,7 +242,7 @@ class StereoRender:
 
     def right2world(self, left2world) -> np.ndarray:
         """Pose (4, 4) of the right camera for the left camera pose ``left2world`` (4, 4)."""
-        return _transform(left2world, "left2world") @ invert_transforms(self.left2right)
+        return check_transform(left2world, "left2world") @ invert_transforms(self.left2right)
 
     def look_at(self, target, eye, up=(0.0, 0.0, 1.0)) -> np.ndarray:
         """``left2world`` of the rig centred at ``eye`` with its axis towards ``target``.
@@ -597,7 +597,7 @@ class SceneRenderer:
         if not isinstance(rig, StereoRender):
             msg = f"Expected rig to be a StereoRender, got {type(rig).__name__}."
             raise InputError(msg)
-        T = _transform(cam2world, "cam2world")
+        T = check_transform(cam2world, "cam2world")
         s = rig.supersample
         rgb, d_big, mesh_big = self._capture(rig, T, s)
         rgb = rgb.copy()
@@ -637,7 +637,7 @@ class SceneRenderer:
         if not isinstance(rig, StereoRender):
             msg = f"Expected rig to be a StereoRender, got {type(rig).__name__}."
             raise InputError(msg)
-        left = _transform(left2world, "left2world")
+        left = check_transform(left2world, "left2world")
         right = rig.right2world(left)
         return StereoFrame(
             self.render_view(rig, left), self.render_view(rig, right), rig.baseline, rig.left2right

@@ -21,7 +21,7 @@ from edgeparts.geometry import (
     check_positions,
     check_rng,
     check_scalar,
-    check_transforms,
+    check_transform,
 )
 from edgeparts.sim.objects import OBJECTS, Mesh
 from edgeparts.sim.textures import (
@@ -40,15 +40,6 @@ __all__ = [
     "object_scene",
 ]
 # fmt: on
-
-
-def _transform(a2b: object, name: str) -> np.ndarray:
-    """Validate one rigid transform of shape (4, 4) and return it as float64."""
-    arr = np.asarray(a2b, dtype=np.float64)
-    if arr.shape != (4, 4):
-        msg = f"Expected {name} with shape (4, 4), got {arr.shape}."
-        raise InputError(msg)
-    return check_transforms(arr[None], name)[0]
 
 
 def _vector(x: object, name: str) -> np.ndarray:
@@ -303,7 +294,7 @@ def board_scene_from_polygons(
     A, B = _size(size)
     texel = check_scalar("texel", texel, "metres")
     thickness = check_scalar("thickness", thickness, "metres")
-    T = np.eye(4) if board2world is None else _transform(board2world, "board2world")
+    T = np.eye(4) if board2world is None else check_transform(board2world, "board2world")
     polys = []
     for k, poly in enumerate(polygons):
         arr = np.asarray(poly, dtype=np.float64)
@@ -480,7 +471,7 @@ def object_scene(
         msg = f"Expected crease_angle in (0, pi) radians, got {crease_angle!r}."
         raise InputError(msg)
     texel = check_scalar("texel", texel, "metres")
-    T = np.eye(4) if object2world is None else _transform(object2world, "object2world")
+    T = np.eye(4) if object2world is None else check_transform(object2world, "object2world")
     base_colour = _check_colour(base, "base")
     generator = OBJECTS[name]
     if name in ("knife", "mug", "pan", "teapot"):

@@ -366,7 +366,7 @@ def test_execute_grasp_validation(client, hand):
         execute_grasp(client, hand, body, np.eye(4), backoff=-0.1)
     with pytest.raises(InputError, match=r"palm2object with shape \(4, 4\)"):
         execute_grasp(client, hand, body, np.eye(3))
-    with pytest.raises(InputError, match="object2world to be a rigid"):
+    with pytest.raises(InputError, match="object2world to be rigid"):
         execute_grasp(client, hand, body, np.eye(4), 2.0 * np.eye(4) + np.diag([0, 0, 0, -1]))
     with pytest.raises(InputError, match="other than the hand"):
         execute_grasp(client, hand, hand.body, np.eye(4))
