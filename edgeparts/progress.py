@@ -110,16 +110,26 @@ class SilentProgress:
         self.close()
 
 
-def tqdm_progress(*, total: int | None, desc: str, unit: str, initial: int = 0) -> ProgressBar:
+def tqdm_progress(
+    *,
+    total: int | None,
+    desc: str,
+    unit: str,
+    initial: int = 0,
+    bar_class: type[Any] | None = None,
+) -> ProgressBar:
     """The default factory: a one-line tqdm bar on stderr, shown only if it is a terminal.
 
     ``disable=None`` lets tqdm hide the bar where stderr is not a terminal (a log file, a
     pipe), so library calls print nothing there unless the application chose another
-    factory. The stream is ``sys.stderr`` at the time the bar is made.
+    factory. The stream is ``sys.stderr`` at the time the bar is made. ``bar_class``: a
+    ``tqdm.tqdm`` subclass to make instead (the CLI's log-line bar), same arguments.
     """
-    from tqdm import tqdm  # tqdm takes tens of milliseconds to import: only for a bar
+    if bar_class is None:
+        from tqdm import tqdm  # tqdm imports in tens of ms: only for a bar
 
-    bar: ProgressBar = tqdm(
+        bar_class = tqdm
+    bar: ProgressBar = bar_class(
         total=total,
         initial=initial,
         desc=desc,

@@ -40,7 +40,13 @@ from typing import Any
 import numpy as np
 
 from edgeparts.errors import InputError
-from edgeparts.progress import ProgressBar, ProgressFactory, SilentProgress, use_progress
+from edgeparts.progress import (
+    ProgressBar,
+    ProgressFactory,
+    SilentProgress,
+    tqdm_progress,
+    use_progress,
+)
 
 __all__ = [
     "EXIT_STATUS",
@@ -511,16 +517,9 @@ def log_progress(*, total: int | None, desc: str, unit: str, initial: int = 0) -
     """The CLI's progress factory (:class:`edgeparts.progress.ProgressFactory`): a bar on
     stderr that is a tqdm bar on a terminal and, where stderr is not one, a plain line every
     :func:`progress_interval` seconds once it has run that long and a last line when done."""
-    bar: ProgressBar = _log_progress_class()(
-        total=total,
-        initial=initial,
-        desc=desc,
-        unit=unit,
-        file=sys.stderr,
-        disable=None,
-        dynamic_ncols=True,
+    return tqdm_progress(
+        total=total, desc=desc, unit=unit, initial=initial, bar_class=_log_progress_class()
     )
-    return bar
 
 
 @contextlib.contextmanager
