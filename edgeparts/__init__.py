@@ -45,6 +45,7 @@ _SUBMODULES = (
     "edges2d",
     "errors",
     "geometry",
+    "intervals",
     "io",
     "kernels",
     "models",

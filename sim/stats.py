@@ -23,8 +23,8 @@ from typing import Any
 from scipy import stats as _scipy_stats
 
 from edgeparts.errors import Choice, InputError
+from edgeparts.intervals import wilson_interval
 from edgeparts.io.files import write_text_atomic
-from edgeparts.viz import wilson_interval
 
 __all__ = [
     "CSV_COLUMNS",

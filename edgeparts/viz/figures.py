@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from edgeparts.errors import InputError
+from edgeparts.intervals import wilson_interval
 from edgeparts.io.files import write_bytes_atomic
 from edgeparts.models import ObjectLibrary, ObjectModel, Part, RankedPart
 
@@ -152,27 +153,6 @@ def plot_generality_vs_size(
     ax.legend(fontsize=8)
     save_figure(fig, path)
     return fig
-
-
-def wilson_interval(successes: int, total: int, level: float = 0.95) -> tuple[float, float]:
-    """The Wilson score interval (low, high) on a success rate ``successes / total``.
-
-    scipy's ``binomtest(successes, total).proportion_ci(method="wilson")``, exactly 0 and 1
-    at no and at every success. The project's one Wilson interval:
-    :func:`edgeparts.sim.stats.binomial_interval` with ``method="wilson"`` calls it.
-    """
-    from scipy.stats import binomtest
-
-    if total < 1 or not 0 <= successes <= total:
-        msg = f"Expected 0 <= successes <= total and total >= 1, got {successes} of {total}."
-        raise InputError(msg)
-    if not 0.0 < level < 1.0:
-        msg = f"Expected a confidence level strictly between 0 and 1, got {level}."
-        raise InputError(msg)
-    ci = binomtest(successes, total).proportion_ci(confidence_level=level, method="wilson")
-    low = 0.0 if successes == 0 else max(0.0, float(ci.low))
-    high = 1.0 if successes == total else min(1.0, float(ci.high))
-    return low, high
 
 
 def _rate(value: Any, where: str) -> tuple[float, float, float]:

@@ -1,4 +1,4 @@
-"""One Wilson interval: edgeparts.viz.wilson_interval and edgeparts.sim.stats agree."""
+"""One Wilson interval: edgeparts.intervals (viz.wilson_interval) and sim.stats agree."""
 
 from __future__ import annotations
 
@@ -7,9 +7,10 @@ import math
 import pytest
 from scipy.stats import norm
 
+from edgeparts import viz
 from edgeparts.errors import InputError
+from edgeparts.intervals import wilson_interval
 from edgeparts.sim.stats import binomial_interval
-from edgeparts.viz import wilson_interval
 
 
 def _by_hand(k: int, n: int, level: float) -> tuple[float, float]:
@@ -38,3 +39,7 @@ def test_wilson_interval_errors():
         wilson_interval(3, 2)
     with pytest.raises(InputError, match="confidence level"):
         wilson_interval(1, 2, level=1.0)
+
+
+def test_viz_exports_the_same_function():
+    assert viz.wilson_interval is wilson_interval
