@@ -31,12 +31,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from edgeparts.camera import StereoRig, read_camera_info, write_camera_info
-from edgeparts.errors import EdgepartsError, FileFormatError, InputError
-from edgeparts.io.images import encode_png
+from edgeparts.errors import EdgepartsError, InputError
+from edgeparts.io.images import encode_png, read_image
 
 from .boards import Checkerboard, Detector, detect_corners
 from .handeye import (
@@ -168,16 +167,8 @@ def _recorded(images: str | Sequence[str | os.PathLike[str]]) -> str | list[str]
     return [os.fspath(p) for p in images]
 
 
-def _read_image(path: str) -> np.ndarray:
-    image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if image is None:
-        msg = f"Cannot read image {path}: not a file OpenCV can decode."
-        raise FileFormatError(msg)
-    return image
-
-
 def _read_pair(left: str, right: str) -> tuple[np.ndarray, np.ndarray]:
-    return _read_image(left), _read_image(right)
+    return read_image(left, "left image"), read_image(right, "right image")
 
 
 def _given(images: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -633,7 +624,7 @@ def calibrate_hand_eye_folder(
             rejected.append({"image": path, "reason": f"no robot pose for it in {poses}"})
             tick()
             continue
-        image = camera.check_image(_read_image(path), name=f"image {path}")
+        image = camera.check_image(read_image(path), name=f"image {path}")
         corners = detect_corners(image, board, detector=detector)
         if corners is None:
             rejected.append({"image": path, "reason": "board not found"})

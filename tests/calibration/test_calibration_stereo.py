@@ -507,7 +507,7 @@ def bad_inputs(dataset, tmp_path):
         ({"board": "9by6"}, r"COLSxROWS"),
         ({"left": "nothing*.png"}, r"No image files match --left"),
         ({"right": "right_[01].png"}, r"as many --right as --left images .* 3 left and 2 right"),
-        ({"left": "broken_left.png", "right": "right_0.png"}, r"Cannot read image .*broken_left"),
+        ({"left": "broken_left.png", "right": "right_0.png"}, r"broken_left\.png: cannot be read"),
         ({"left": "small_left.png", "right": "small_right.png"}, r"one size, got 640x480"),
         ({"extra": ("--min-pairs", "2")}, r"--min-pairs >= 3"),
     ],
